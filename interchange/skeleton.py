@@ -1,0 +1,100 @@
+"""The Skeleton type and the LaFAN1 skeleton shipped as package data."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from functools import lru_cache
+from importlib import resources
+
+import numpy as np
+
+from .errors import InputError
+
+
+@dataclass
+class Skeleton:
+    """A joint hierarchy. Parents come before children (``parents[0] == -1``).
+
+    ``offsets`` are the local bone translations (J, 3) in ``units``; ``rest_rotations``
+    (J, 4, w-first) the local rotations of the rig's rest pose (identity for BVH).
+    ``end_sites`` maps a joint index to the offsets of its BVH End Site children, kept so
+    that a BVH written back keeps them.
+    """
+
+    names: list[str]
+    parents: np.ndarray
+    offsets: np.ndarray
+    rest_rotations: np.ndarray | None = None
+    units: str = "centimeters"
+    up_axis: str = "Y"
+    name: str = ""
+    end_sites: dict[int, list[np.ndarray]] = field(default_factory=dict)
+    channels: list[list[str]] | None = None  # BVH channel names per joint, when read from BVH
+
+    def __post_init__(self):
+        self.names = list(self.names)
+        self.parents = np.asarray(self.parents, dtype=np.int64)
+        self.offsets = np.asarray(self.offsets, dtype=np.float64).reshape(-1, 3)
+        n = len(self.names)
+        if self.parents.shape != (n,) or self.offsets.shape != (n, 3):
+            raise InputError(f"skeleton {self.name or ''}: {n} names but parents {self.parents.shape} and offsets {self.offsets.shape}")
+        if len(set(self.names)) != n:
+            dup = sorted({x for x in self.names if self.names.count(x) > 1})
+            raise InputError(f"skeleton {self.name or ''}: duplicate joint names {dup}")
+        for j, p in enumerate(self.parents):
+            if (j == 0 and p != -1) or (j > 0 and not (0 <= p < j)):
+                raise InputError(f"skeleton {self.name or ''}: joint {self.names[j]!r} has parent index {p}; parents must come before children")
+        if self.rest_rotations is None:
+            self.rest_rotations = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        self.rest_rotations = np.asarray(self.rest_rotations, dtype=np.float64).reshape(n, 4)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    @property
+    def num_joints(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise InputError(f"skeleton {self.name or ''} has no joint {name!r}") from None
+
+    def children(self, j: int) -> list[int]:
+        return [int(c) for c in np.nonzero(self.parents == j)[0]]
+
+    def same_topology(self, other: "Skeleton") -> bool:
+        return self.names == other.names and np.array_equal(self.parents, other.parents)
+
+    def copy(self, **changes) -> "Skeleton":
+        d = dict(names=list(self.names), parents=self.parents.copy(), offsets=self.offsets.copy(),
+                 rest_rotations=self.rest_rotations.copy(), units=self.units, up_axis=self.up_axis,
+                 name=self.name, end_sites={k: [o.copy() for o in v] for k, v in self.end_sites.items()},
+                 channels=[list(c) for c in self.channels] if self.channels else None)
+        d.update(changes)
+        return Skeleton(**d)
+
+
+@lru_cache(maxsize=1)
+def _lafan1_json() -> dict:
+    text = resources.files("usdinbetween.interchange").joinpath("data/lafan1_skeleton.json").read_text()
+    return json.loads(text)
+
+
+def lafan1() -> Skeleton:
+    """The 22-joint LaFAN1 skeleton (cm, Y up, bones along local +X in the zero pose)."""
+    d = _lafan1_json()
+    return Skeleton(names=d["joints"], parents=d["parents"], offsets=d["offsets"],
+                    units=d["units"], up_axis=d["up_axis"], name="LaFAN1")
+
+
+def lafan1_contact_joints() -> list[int]:
+    """Indices of [LeftFoot, LeftToe, RightFoot, RightToe], the 4 contact joints."""
+    d = _lafan1_json()
+    names = d["joints"]
+    c = d["foot_contact_joints"]
+    return [names.index(n) for n in c["left"] + c["right"]]
+
+
+LAFAN1_FPS = 30

@@ -1,0 +1,1 @@
+"""Training, ONNX export and the benchmark (needs the train extra: PyTorch)."""
