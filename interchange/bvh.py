@@ -231,7 +231,7 @@ def bvh_text(clip: Clip, channels: list[list[str]] | None = None, precision: int
         for c in children[j]:
             emit(c, depth + 1)
         for es in skel.end_sites.get(j, []):
-            out += [f"{ind}\tEnd Site", f"{ind}\t{{", f"{ind}\t\tOFFSET " + " ".join(fmt.format(v) for v in es), f"{ind}\t}}"]
+            out.extend([f"{ind}\tEnd Site", f"{ind}\t{{", f"{ind}\t\tOFFSET " + " ".join(fmt.format(v) for v in es), f"{ind}\t}}"])
         out.append(f"{ind}}}")
 
     emit(0, 0)
