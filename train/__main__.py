@@ -1,0 +1,28 @@
+"""``python -m usdinbetween.train <command>``: bench, train, export."""
+from __future__ import annotations
+
+import sys
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    commands = {
+        "bench": "usdinbetween.train.bench",
+        "train": "usdinbetween.train.loop",
+        "export": "usdinbetween.train.export",
+    }
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
+        print("usage: python -m usdinbetween.train {bench,train,export} ...", file=sys.stderr)
+        return 0 if argv and argv[0] in ("-h", "--help") else 2
+    import importlib
+    from usdinbetween.interchange.errors import UsdInbetweenError
+    mod = importlib.import_module(commands[argv[0]])
+    try:
+        return int(mod.main(argv[1:]) or 0)
+    except UsdInbetweenError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
