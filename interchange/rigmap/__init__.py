@@ -1,0 +1,5 @@
+"""Rig maps: carry clips from engine and mocap rigs onto LaFAN1 and back."""
+from .names import auto_match, choose_preset, load_preset, preset_names
+from .rigmap import RigMap
+
+__all__ = ["RigMap", "preset_names", "load_preset", "choose_preset", "auto_match"]

@@ -1,0 +1,112 @@
+"""Reference (T-)pose calibration: small pure numpy functions.
+
+Both skeletons of a RigMap are brought into one shared canonical T-pose, facing +Z
+with +X the character's left and +Y up: legs down, feet and toes forward, spine, neck
+and head up, arms along +-X. A rig's pose is taken as given (its rest pose, a
+standing frame of capture, or explicit local axes), turned so the body faces +Z, and
+each mapped bone is swung (shortest rotation) onto its canonical direction; joints
+with no mapped bone keep their local rotation relative to the parent.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import quat
+from ..kinematics import fk
+
+# Canonical direction of the bone that leaves each LaFAN1 joint, in the T-pose.
+UP, DOWN, FWD = (0.0, 1.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0)
+LEFT, RIGHT = (1.0, 0.0, 0.0), (-1.0, 0.0, 0.0)
+CANONICAL = {
+    "Spine": UP, "Spine1": UP, "Spine2": UP, "Neck": UP, "Head": UP,
+    "LeftUpLeg": DOWN, "LeftLeg": DOWN, "LeftFoot": FWD, "LeftToe": FWD,
+    "RightUpLeg": DOWN, "RightLeg": DOWN, "RightFoot": FWD, "RightToe": FWD,
+    "LeftShoulder": LEFT, "LeftArm": LEFT, "LeftForeArm": LEFT, "LeftHand": LEFT,
+    "RightShoulder": RIGHT, "RightArm": RIGHT, "RightForeArm": RIGHT, "RightHand": RIGHT,
+}
+# The LaFAN1 joint that the bone of each joint points to (None: a leaf).
+CHAIN_CHILD = {
+    "Hips": "Spine", "Spine": "Spine1", "Spine1": "Spine2", "Spine2": "Neck", "Neck": "Head", "Head": None,
+    "LeftUpLeg": "LeftLeg", "LeftLeg": "LeftFoot", "LeftFoot": "LeftToe", "LeftToe": None,
+    "RightUpLeg": "RightLeg", "RightLeg": "RightFoot", "RightFoot": "RightToe", "RightToe": None,
+    "LeftShoulder": "LeftArm", "LeftArm": "LeftForeArm", "LeftForeArm": "LeftHand", "LeftHand": None,
+    "RightShoulder": "RightArm", "RightArm": "RightForeArm", "RightForeArm": "RightHand", "RightHand": None,
+}
+
+_AXIS = {"+X": LEFT, "-X": RIGHT, "+Y": UP, "-Y": DOWN, "+Z": FWD, "-Z": (0.0, 0.0, -1.0)}
+
+
+def rotation_from_axes(x_dir, z_dir) -> np.ndarray:
+    """The rotation whose local +X and +Z axes point along ``x_dir`` and ``z_dir``."""
+    x = np.asarray(x_dir, float) / np.linalg.norm(x_dir)
+    z = np.asarray(z_dir, float)
+    z = z - np.dot(z, x) * x
+    z /= np.linalg.norm(z)
+    y = np.cross(z, x)
+    return quat.from_matrix(np.stack([x, y, z], axis=1))
+
+
+def globals_from_axes(names, axes: dict) -> np.ndarray:
+    """Global rotations from a preset's ``{"joint": {"x": "+Y", "z": "+X"}}`` axes table."""
+    out = quat.identity((len(names),))
+    for i, n in enumerate(names):
+        a = axes[n]
+        out[i] = rotation_from_axes(_AXIS[a["x"]], _AXIS[a["z"]])
+    return out
+
+
+def body_frame(gpos: np.ndarray, hips: int, head: int, left_hip: int, right_hip: int) -> np.ndarray:
+    """Rotation taking the pose's body frame (left, up, forward) onto (+X, +Y, +Z)."""
+    up = gpos[head] - gpos[hips]
+    up /= np.linalg.norm(up)
+    left = gpos[left_hip] - gpos[right_hip]
+    left = left - np.dot(left, up) * up
+    left /= np.linalg.norm(left)
+    fwd = np.cross(left, up)
+    body = quat.from_matrix(np.stack([left, up, fwd], axis=1))
+    return quat.inv(body)
+
+
+def bone_directions(offsets: np.ndarray, parents, local_rot: np.ndarray, mapping: dict, end_sites: dict) -> dict[int, np.ndarray]:
+    """For each mapped source joint, the direction (in its own local frame) of the bone
+    to the source joint mapped to its chain child, or of its End Site / own offset for
+    a leaf. Independent of the pose for direct children."""
+    grot, gpos = fk(local_rot, offsets, parents)
+    out = {}
+    inv_map = {v: k for k, v in mapping.items() if v is not None}
+    for j, lafan in inv_map.items():
+        if lafan == "Hips":
+            continue
+        child = CHAIN_CHILD[lafan]
+        while child is not None and mapping.get(child) is None:
+            child = CHAIN_CHILD[child]
+        if child is not None:
+            v = quat.inv_rotate(grot[j], gpos[mapping[child]] - gpos[j])
+        else:
+            ends = [e for e in end_sites.get(j, []) if np.linalg.norm(e) > 1e-6]
+            v = np.asarray(ends[0]) if ends else np.asarray(offsets[j], float)
+        n = np.linalg.norm(v)
+        if n > 1e-9:
+            out[j] = v / n
+    return out
+
+
+def reference_globals(offsets, parents, local_rot, mapping: dict, end_sites=None) -> np.ndarray:
+    """Global rotations of a rig in the canonical T-pose, starting from the pose
+    ``local_rot`` (J, 4). ``mapping``: LaFAN1 joint name -> rig joint index (or None)."""
+    end_sites = end_sites or {}
+    parents = np.asarray(parents)
+    local_rot = quat.normalize(np.asarray(local_rot, float))
+    grot, gpos = fk(local_rot, offsets, parents)
+    w = body_frame(gpos, mapping["Hips"], mapping["Head"], mapping["LeftUpLeg"], mapping["RightUpLeg"])
+    dirs = bone_directions(offsets, parents, local_rot, mapping, end_sites)
+    inv_map = {v: k for k, v in mapping.items() if v is not None}
+    out = np.empty_like(grot)
+    for j in range(len(parents)):
+        p = parents[j]
+        pose = quat.mul(w, local_rot[j]) if p < 0 else quat.mul(out[p], local_rot[j])
+        if j in dirs and inv_map.get(j) in CANONICAL:
+            swing = quat.between(quat.rotate(pose, dirs[j]), CANONICAL[inv_map[j]])
+            pose = quat.mul(swing, pose)
+        out[j] = quat.normalize(pose)
+    return out
