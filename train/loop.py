@@ -1,0 +1,492 @@
+"""Training: ``python -m usdinbetween.train train --data DIR --split bandai --run RUN_DIR``.
+
+The paper's recipe (method.md §5-§6): L1 losses on local quaternions, root position,
+FK global positions and contacts, LSGAN with a 2-frame and a 10-frame sliding critic,
+loss scales measured at initialisation then weights 1 / 1 / 0.5 / 0.1 / 0.1, AMSGrad
+(lr 1e-3, betas 0.5 / 0.9), batch 32, transition curriculum 5 -> 30 over 3 epochs,
+mirroring with probability 0.5. A run directory holds config.json, checkpoint.pt
+(written every few minutes, atomically; a run resumes exactly from it), metrics.jsonl,
+curves.png and the git revision. Multi-process with torchrun (gloo on CPU, NCCL on GPU).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+from usdinbetween.interchange.errors import InputError
+from usdinbetween.interchange.progress import Progress
+from usdinbetween.interchange.skeleton import lafan1
+
+from .model import (FEATURE_LAYOUT_VERSION, NJ, Critics, Generator, ModelConfig, critic_features,
+                    param_count, torch_fk)
+
+@dataclass
+class TrainConfig:
+    data: str = ""
+    split: str = "bandai"
+    run: str = ""
+    cache: str = ""
+    batch: int = 32
+    lr: float = 1e-3
+    betas: tuple = (0.5, 0.9)
+    iterations: int = 200000
+    minutes: float = 0.0               # stop after this wall time (0: no limit)
+    n_past: int = 10
+    past_min: int = 10                 # < 10: random context length in [past_min, 10] (documented deviation)
+    past_random_p: float = 0.5         # probability of a random context length when past_min < 10
+    trans_min: int = 5
+    trans_max: int = 30
+    curriculum_epochs: float = 3.0
+    w_quat: float = 1.0
+    w_root: float = 1.0
+    w_pos: float = 0.5
+    w_contact: float = 0.1
+    w_adv: float = 0.1
+    adversarial: bool = True
+    mirror: bool = True
+    sigma: float = 0.5                 # target noise std (sampled once per transition)
+    ckpt_minutes: float = 3.0
+    log_every: int = 50
+    seed: int = 0
+    device: str = "auto"
+    threads: int = 0
+    model: dict = field(default_factory=lambda: ModelConfig().to_dict())
+
+    @classmethod
+    def from_dict(cls, d):
+        known = {f.name for f in fields(cls)}
+        d = {k: v for k, v in d.items() if k in known}
+        if "betas" in d:
+            d["betas"] = tuple(d["betas"])
+        return cls(**d)
+
+
+# ----------------------------------------------------------------------- data
+
+def mirror_tables():
+    sk = lafan1()
+    swap = []
+    for n in sk.names:
+        if n.startswith("Left"):
+            swap.append(sk.names.index("Right" + n[4:]))
+        elif n.startswith("Right"):
+            swap.append(sk.names.index("Left" + n[5:]))
+        else:
+            swap.append(sk.names.index(n))
+    return swap
+
+
+def mirror_batch(rot, root, contacts, swap):
+    """Reflect across the window's XY plane (z -> -z) and swap left and right. LaFAN1's
+    offsets are symmetric under a local z flip, so the result is a valid motion."""
+    rot = rot[:, :, swap] * rot.new_tensor([1.0, -1.0, -1.0, 1.0])
+    root = root * root.new_tensor([1.0, 1.0, -1.0])
+    contacts = contacts[..., [2, 3, 0, 1]]
+    return rot, root, contacts
+
+
+def compute_stats(rot, root, contacts, max_offset: int = 30) -> dict:
+    """Mean / std of the generator's input and output features on training windows."""
+    N, W = rot.shape[:2]
+    q = rot.reshape(N, W, NJ * 4)
+    vel = np.concatenate([np.zeros_like(root[:, :1]), root[:, 1:] - root[:, :-1]], axis=1)
+    state = np.concatenate([contacts, q, vel], axis=-1).reshape(-1, 4 + NJ * 4 + 3)
+    rng = np.random.default_rng(0)
+    n = min(N, 4000)
+    idx = rng.choice(N, n, replace=False)
+    t0 = rng.integers(0, W - 1, n)
+    k = rng.integers(1, max_offset + 1, n)
+    t1 = np.minimum(t0 + k, W - 1)
+    off = np.concatenate([root[idx, t1] - root[idx, t0], q[idx, t1] - q[idx, t0]], axis=-1)
+    tgt = q[idx, t1]
+    out = np.concatenate([q[:, 1:] - q[:, :-1], root[:, 1:] - root[:, :-1]], axis=-1).reshape(-1, NJ * 4 + 3)
+
+    def ms(x, floor):
+        return x.mean(0).astype(np.float32), np.maximum(x.std(0), floor).astype(np.float32)
+
+    s = {}
+    for name, x, floor in (("state", state, 1e-2), ("offset", off, 1e-2), ("target", tgt, 1e-2), ("out", out, 1e-3)):
+        s[f"{name}_mean"], s[f"{name}_std"] = ms(x, floor)
+    s["out_mean"][:] = 0.0  # residual outputs: keep zero mean so an untrained step stays put
+    return s
+
+
+# ---------------------------------------------------------------- checkpoints
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path, map_location="cpu") -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: checkpoint not found")
+    try:
+        ck = torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as e:
+        raise InputError(f"{path}: not a readable checkpoint ({type(e).__name__}: {e})") from None
+    if not isinstance(ck, dict) or "generator" not in ck or "config" not in ck:
+        raise InputError(f"{path}: not a usdinbetween checkpoint (no generator/config)")
+    if ck.get("feature_layout") != FEATURE_LAYOUT_VERSION:
+        raise InputError(f"{path}: checkpoint has feature layout {ck.get('feature_layout')}, this code expects {FEATURE_LAYOUT_VERSION}")
+    return ck
+
+
+def git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                              capture_output=True, text=True, timeout=5).stdout.strip()
+    except Exception:
+        return "unknown"
+
+
+def plot_curves(metrics_path: Path, png: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = [json.loads(l) for l in metrics_path.read_text().splitlines() if l.strip()]
+    if not rows:
+        return
+    keys = [k for k in ("quat", "root", "pos", "contact", "gen", "disc") if k in rows[0]]
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.2 * len(keys), 3))
+    it = [r["it"] for r in rows]
+    for ax, k in zip(np.atleast_1d(axes), keys):
+        ax.plot(it, [r[k] for r in rows], lw=0.8)
+        ax.set_title(k)
+        ax.set_xlabel("iteration")
+        if k in ("quat", "root", "pos", "contact"):
+            ax.set_yscale("log")
+    fig.tight_layout()
+    tmp = png.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=80)
+    plt.close(fig)
+    os.replace(tmp, png)
+
+
+# ----------------------------------------------------------------------- loop
+
+class Trainer:
+    def __init__(self, cfg: TrainConfig):
+        self.cfg = cfg
+        self.distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+        if self.distributed and not dist.is_initialized():
+            dist.init_process_group("nccl" if torch.cuda.is_available() and cfg.device != "cpu" else "gloo")
+        self.rank = dist.get_rank() if self.distributed else 0
+        self.world = dist.get_world_size() if self.distributed else 1
+        if cfg.device == "auto":
+            dev = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if torch.cuda.is_available() else "cpu"
+        else:
+            dev = cfg.device
+        self.device = torch.device(dev)
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        self.run = Path(cfg.run)
+        self.skel = lafan1()
+        self.swap = mirror_tables()
+
+    def log(self, *a):
+        if self.rank == 0:
+            print(*a, file=sys.stderr, flush=True)
+
+    def load_data(self, windows=None):
+        if windows is None:
+            from .data import load_windows
+            windows = load_windows(self.cfg.data, split=self.cfg.split, part="train",
+                                   cache_dir=self.cfg.cache or None, progress=self.rank == 0)
+        rot = np.asarray(windows.rot, np.float32)
+        root = np.asarray(windows.root, np.float32)
+        con = np.asarray(windows.contacts, np.float32)
+        if len(rot) == 0:
+            raise InputError(f"{self.cfg.data}: no training windows")
+        self.np_data = (rot, root, con)
+        self.data = tuple(torch.from_numpy(x).to(self.device) for x in (rot, root, con))
+        self.n_windows = len(rot)
+
+    def build(self, stats=None):
+        cfg = self.cfg
+        mcfg = ModelConfig.from_dict(cfg.model)
+        if stats is None:
+            stats = compute_stats(*self.np_data, max_offset=cfg.trans_max)
+        self.gen = Generator(mcfg, self.skel.offsets, self.skel.parents, stats).to(self.device)
+        self.critics = Critics(129, (2, 10)).to(self.device)
+        self.opt_g = torch.optim.Adam(self.gen.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), amsgrad=True)
+        self.opt_d = torch.optim.Adam(self.critics.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), amsgrad=True)
+        self.gen_ddp, self.crit_ddp = self.gen, self.critics
+        if self.distributed:
+            from torch.nn.parallel import DistributedDataParallel as DDP
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            self.gen_ddp = DDP(self.gen, device_ids=ids)
+            self.crit_ddp = DDP(self.critics, device_ids=ids)
+        self.it = 0
+        self.loss_scale = None
+        self.crit_scale = None
+        self.elapsed = 0.0
+        self.rng = np.random.default_rng(cfg.seed + 1000 * self.rank)
+        torch.manual_seed(cfg.seed + 1000 * self.rank)
+
+    def state(self) -> dict:
+        return {"generator": self.gen.state_dict(), "critics": self.critics.state_dict(),
+                "opt_g": self.opt_g.state_dict(), "opt_d": self.opt_d.state_dict(), "it": self.it,
+                "config": asdict(self.cfg), "loss_scale": self.loss_scale, "crit_scale": self.crit_scale,
+                "elapsed": self.elapsed, "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                "feature_layout": FEATURE_LAYOUT_VERSION, "git": git_revision(),
+                "model_config": self.gen.cfg.to_dict(), "n_windows": self.n_windows}
+
+    def restore(self, ck: dict, weights_only: bool = False) -> None:
+        self.gen.load_state_dict(ck["generator"])
+        if weights_only:
+            return
+        self.critics.load_state_dict(ck["critics"])
+        self.opt_g.load_state_dict(ck["opt_g"])
+        self.opt_d.load_state_dict(ck["opt_d"])
+        self.it = ck["it"]
+        self.loss_scale = ck["loss_scale"]
+        self.crit_scale = ck["crit_scale"]
+        self.elapsed = ck.get("elapsed", 0.0)
+        self.rng.bit_generator.state = ck["rng"]
+        torch.set_rng_state(ck["torch_rng"])
+
+    # ------------------------------------------------------------- one batch
+    def curriculum_max(self) -> int:
+        cfg = self.cfg
+        its_per_epoch = max(1, self.n_windows // (cfg.batch * self.world))
+        frac = min(1.0, self.it / max(1.0, cfg.curriculum_epochs * its_per_epoch))
+        return int(round(cfg.trans_min + frac * (cfg.trans_max - cfg.trans_min)))
+
+    def sample(self):
+        cfg = self.cfg
+        rot, root, con = self.data
+        W = rot.shape[1]
+        L = int(self.rng.integers(cfg.trans_min, self.curriculum_max() + 1))
+        n_past = cfg.n_past
+        if cfg.past_min < cfg.n_past and self.rng.random() < cfg.past_random_p:
+            n_past = int(self.rng.integers(cfg.past_min, cfg.n_past + 1))
+        span = n_past + L + 1
+        start = int(self.rng.integers(0, W - span + 1))
+        idx = torch.from_numpy(self.rng.integers(0, self.n_windows, cfg.batch)).to(self.device)
+        sl = slice(start, start + span)
+        r, p, c = rot[idx, sl], root[idx, sl], con[idx, sl]
+        if cfg.mirror and self.rng.random() < 0.5:
+            r, p, c = mirror_batch(r, p, c, self.swap)
+        return r, p, c, n_past, L
+
+    def losses(self, r, p, c, n_past, L):
+        cfg = self.cfg
+        B = r.shape[0]
+        noise = None
+        if self.gen.cfg.use_noise and cfg.sigma > 0:
+            noise = cfg.sigma * torch.randn(B, 2 * self.gen.cfg.emb, device=self.device)
+        target_index = n_past + L
+        q, q_raw, rr, cc = self.gen_ddp(r, p, c, n_past, L, target_index, noise)
+        gt_q, gt_r, gt_c = r[:, n_past:n_past + L], p[:, n_past:n_past + L], c[:, n_past:n_past + L]
+        off = self.gen.offsets
+        _, gpos = torch_fk(q, rr, off, self.gen.parents)
+        _, gt_gpos = torch_fk(gt_q, gt_r, off, self.gen.parents)
+        # the ground truth may carry either hemisphere; compare with the nearer sign
+        sign = torch.where((q_raw * gt_q).sum(-1, keepdim=True) < 0, -1.0, 1.0)
+        terms = {
+            "quat": (q_raw - sign * gt_q).abs().sum(dim=(-1, -2)).mean(),
+            "root": (rr - gt_r).abs().sum(-1).mean(),
+            "pos": (gpos - gt_gpos).abs().sum(dim=(-1, -2)).mean(),
+            "contact": (cc - gt_c).abs().sum(-1).mean(),
+        }
+        fake_seq = None
+        if cfg.adversarial:
+            ctx = slice(0, n_past)
+            _, ctx_pos = torch_fk(r[:, ctx], p[:, ctx], off, self.gen.parents)
+            _, tgt_pos = torch_fk(r[:, target_index:target_index + 1], p[:, target_index:target_index + 1], off, self.gen.parents)
+            fake_seq = torch.cat([ctx_pos, gpos, tgt_pos], dim=1)
+            real_seq = torch.cat([ctx_pos, gt_gpos, tgt_pos], dim=1)
+            return terms, fake_seq, real_seq
+        return terms, None, None
+
+    def critic_inputs(self, seq):
+        x = critic_features(seq)
+        return x / self.crit_scale if self.crit_scale is not None else x
+
+    def train_step(self):
+        cfg = self.cfg
+        r, p, c, n_past, L = self.sample()
+        terms, fake, real = self.losses(r, p, c, n_past, L)
+        if self.loss_scale is None:
+            return terms, fake, real
+        total = (cfg.w_quat * terms["quat"] * self.loss_scale["quat"] + cfg.w_root * terms["root"] * self.loss_scale["root"]
+                 + cfg.w_pos * terms["pos"] * self.loss_scale["pos"] + cfg.w_contact * terms["contact"] * self.loss_scale["contact"])
+        log = {k: float(v) for k, v in terms.items()}
+        if cfg.adversarial:
+            # the generator's adversarial term goes through the plain module: critic
+            # gradients from this pass are discarded before the critic step
+            gen_adv = 0.5 * ((self.critics(self.critic_inputs(fake)) - 1.0) ** 2).mean(1).sum()
+            total = total + cfg.w_adv * gen_adv * self.loss_scale.get("gen", 1.0)
+            log["gen"] = float(gen_adv)
+        self.opt_g.zero_grad(set_to_none=True)
+        total.backward()
+        self.opt_g.step()
+        if cfg.adversarial:
+            B = fake.shape[0]
+            scores = self.crit_ddp(self.critic_inputs(torch.cat([real, fake.detach()], dim=0)))
+            disc = (0.5 * ((scores[:, :B] - 1.0) ** 2).mean(1) + 0.5 * (scores[:, B:] ** 2).mean(1)).sum()
+            self.opt_d.zero_grad(set_to_none=True)
+            disc.backward()
+            self.opt_d.step()
+            log["disc"] = float(disc)
+        log["total"] = float(total)
+        return log, None, None
+
+    def calibrate_scales(self, n: int = 8) -> None:
+        """Loss scales from the untrained network (method.md §5): each loss divided by
+        its mean at initialisation, so all start near 1 before the paper's weights."""
+        acc = {}
+        feats = []
+        with torch.no_grad():
+            for _ in range(n):
+                terms, fake, real = self.train_step()
+                for k, v in terms.items():
+                    acc.setdefault(k, []).append(float(v))
+                if real is not None:
+                    feats.append(critic_features(real).flatten(0, 1))
+        self.loss_scale = {k: 1.0 / max(np.mean(v), 1e-8) for k, v in acc.items()}
+        self.loss_scale["gen"] = 1.0 / 0.5  # LSGAN term of an untrained critic is about 0.5
+        if feats:
+            f = torch.cat(feats)
+            self.crit_scale = f.std(0).clamp_min(1e-3)
+        if self.distributed:
+            for k in list(self.loss_scale):
+                t = torch.tensor(self.loss_scale[k], device=self.device)
+                dist.all_reduce(t)
+                self.loss_scale[k] = float(t) / self.world
+            if self.crit_scale is not None:
+                dist.all_reduce(self.crit_scale)
+                self.crit_scale /= self.world
+
+    def fit(self) -> None:
+        cfg = self.cfg
+        ck_path = self.run / "checkpoint.pt"
+        metrics = self.run / "metrics.jsonl"
+        if self.loss_scale is None:
+            self.calibrate_scales()
+            self.log(f"loss scales at initialisation: " + ", ".join(f"{k} {v:.4g}" for k, v in self.loss_scale.items()))
+        t_start = time.time()
+        elapsed0 = self.elapsed
+        last_ck = time.time()
+        budget = cfg.minutes * 60 if cfg.minutes else float("inf")
+        total = cfg.iterations
+        bar = Progress(total, "train", enabled=self.rank == 0 and sys.stderr.isatty())
+        bar.n = self.it
+        run_avg = {}
+        self.log(f"generator {param_count(self.gen) / 1e6:.2f} M parameters, LSTM {self.gen.cfg.hidden}; "
+                 f"{self.n_windows} windows; device {self.device}; world {self.world}; from iteration {self.it}")
+        while self.it < total:
+            log, _, _ = self.train_step()
+            if not all(math.isfinite(v) for v in log.values()):
+                msg = (f"non-finite loss at iteration {self.it} ({log}); the last good checkpoint is "
+                       f"{ck_path if ck_path.exists() else 'none'}")
+                raise FloatingPointError(msg)
+            self.it += 1
+            for k, v in log.items():
+                run_avg[k] = 0.95 * run_avg.get(k, v) + 0.05 * v
+            self.elapsed = elapsed0 + time.time() - t_start
+            if self.rank == 0:
+                bar.update(1, " ".join(f"{k} {v:.3g}" for k, v in run_avg.items() if k != "total")
+                           + f" L<={self.curriculum_max()}")
+                if self.it % cfg.log_every == 0:
+                    with open(metrics, "a") as f:
+                        f.write(json.dumps({"it": self.it, "time": round(self.elapsed, 1), "trans_max": self.curriculum_max(),
+                                            **{k: round(v, 6) for k, v in run_avg.items()}}) + "\n")
+                    if not sys.stderr.isatty():
+                        self.log(f"it {self.it} t {self.elapsed / 60:.1f} min " + " ".join(f"{k} {v:.4g}" for k, v in run_avg.items()))
+            done = self.elapsed - elapsed0 >= budget
+            if self.rank == 0 and (time.time() - last_ck > cfg.ckpt_minutes * 60 or self.it >= total or done):
+                save_checkpoint(ck_path, self.state())
+                last_ck = time.time()
+                if metrics.exists():
+                    try:
+                        plot_curves(metrics, self.run / "curves.png")
+                    except Exception as e:  # a plotting problem must not stop training
+                        self.log(f"(curve plot skipped: {e})")
+            if done:
+                break
+        bar.close()
+        if self.rank == 0:
+            save_checkpoint(ck_path, self.state())
+            self.log(f"stopped at iteration {self.it}, {self.elapsed / 60:.1f} min of training; checkpoint {ck_path}")
+
+
+def parse_args(argv):
+    d = TrainConfig()
+    m = ModelConfig()
+    ap = argparse.ArgumentParser(prog="python -m usdinbetween.train train", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", required=True, help="folder of LaFAN1-skeleton BVH files")
+    ap.add_argument("--split", default=d.split, choices=["bandai", "lafan1"])
+    ap.add_argument("--run", required=True, help="run directory (resumed when it holds a checkpoint)")
+    ap.add_argument("--cache", default="", help="window cache directory")
+    ap.add_argument("--init", default="", help="start from this checkpoint's generator weights (fresh optimiser)")
+    for f in fields(TrainConfig):
+        if f.name in ("data", "split", "run", "cache", "model", "betas"):
+            continue
+        v = getattr(d, f.name)
+        if isinstance(v, bool):
+            ap.add_argument(f"--{f.name.replace('_', '-')}", type=lambda s: s.lower() in ("1", "true", "yes"), default=v)
+        else:
+            ap.add_argument(f"--{f.name.replace('_', '-')}", type=type(v), default=v)
+    ap.add_argument("--hidden", type=int, default=m.hidden)
+    ap.add_argument("--no-tta", action="store_true")
+    ap.add_argument("--no-noise", action="store_true")
+    ap.add_argument("--no-zscore", action="store_true")
+    return ap.parse_args(argv)
+
+
+def main(argv=None) -> int:
+    a = parse_args(argv)
+    run = Path(a.run)
+    run.mkdir(parents=True, exist_ok=True)
+    ck_path = run / "checkpoint.pt"
+    if ck_path.exists():
+        ck = load_checkpoint(ck_path)
+        cfg = TrainConfig.from_dict(ck["config"])
+        # budget and iteration limits may change between sittings
+        cfg.iterations, cfg.minutes, cfg.data, cfg.cache = a.iterations, a.minutes, a.data, a.cache or cfg.cache
+    else:
+        ck = None
+        cfg = TrainConfig(**{f.name: getattr(a, f.name) for f in fields(TrainConfig)
+                             if f.name not in ("model", "betas") and hasattr(a, f.name)})
+        mc = ModelConfig(hidden=a.hidden, use_tta=not a.no_tta, use_noise=not a.no_noise, zscore=not a.no_zscore)
+        cfg.model = mc.to_dict()
+    tr = Trainer(cfg)
+    tr.load_data()
+    stats = None
+    if ck is not None:
+        stats = {k[len(""):]: v for k, v in ck["generator"].items() if k.endswith(("_mean", "_std"))}
+    tr.build(stats)
+    if ck is not None:
+        tr.restore(ck)
+        tr.log(f"resumed {ck_path} at iteration {tr.it}")
+    elif a.init:
+        init = load_checkpoint(a.init)
+        tr.restore(init, weights_only=True)
+        tr.log(f"initialised generator weights from {a.init} (fresh optimiser)")
+    if tr.rank == 0:
+        (run / "config.json").write_text(json.dumps({**asdict(cfg), "git": git_revision()}, indent=2))
+    try:
+        tr.fit()
+    except FloatingPointError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+    finally:
+        if tr.distributed and dist.is_initialized():
+            dist.destroy_process_group()
+    return 0
