@@ -169,9 +169,9 @@ def read_bvh(path, text: str | None = None) -> Clip:
             raise InputError(f"{path}: not a BVH file (no HIERARCHY at the start)")
         raise InputError(f"{path}: no MOTION section (truncated BVH?)")
     names, parents, offsets, channels, end_sites = _parse_hierarchy(text[:m.start()], path)
-    motion_line = text.count("\n", 0, m.start()) + 1
+    motion_line = text.count("\n", 0, m.end()) + 1  # line of "MOTION"; the body starts with its newline
     n_ch = sum(len(c) for c in channels)
-    values, frame_time = _parse_motion(text[m.end():], path, motion_line + 1 if text[m.end():m.end() + 1] == "\n" else motion_line, n_ch)
+    values, frame_time = _parse_motion(text[m.end():], path, motion_line, n_ch)
     T, J = values.shape[0], len(names)
     offsets = np.array(offsets, dtype=np.float64)
     rot = np.empty((T, J, 4))

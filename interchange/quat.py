@@ -140,6 +140,8 @@ def unroll(q: np.ndarray, axis: int = 0) -> np.ndarray:
     """Hemisphere continuity over time: flip signs so consecutive quaternions along
     ``axis`` have a non-negative dot product (LaFAN1's remove_quat_discontinuities)."""
     q = np.array(q, dtype=np.float64, copy=True)
+    if q.shape[axis] < 2:
+        return q
     q = np.moveaxis(q, axis, 0)
     d = np.sum(q[1:] * q[:-1], axis=-1)
     flips = np.cumsum(d < 0, axis=0) % 2

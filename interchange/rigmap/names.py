@@ -103,7 +103,6 @@ def choose_preset(joint_names: list[str]) -> tuple[str, dict[str, int | None]]:
 
 
 # Automatic matching: keyword rules on normalised names, for rigs no preset knows.
-_SIDE_L = re.compile(r"(^|[^a-z])(l|left)([^a-z]|$)|^left|left$|^l(?=[a-z])|(?<=[a-z])l$")
 _AUTO = {
     "Hips": ["hips", "pelvis", "hip", "root"],
     "UpLeg": ["upleg", "upperleg", "thigh", "femur", "hip"],
@@ -133,8 +132,12 @@ def _side(raw: str) -> str | None:
     return None
 
 
+_NOISE = ("jnt", "joint", "bone", "bn", "def", "jj", "grp", "ctrl", "bind")
+
+
 def _core(raw: str) -> str:
     n = re.sub(r"[^a-z0-9]+", "_", re.split(r"[|/:]", raw)[-1].lower()).strip("_")
+    n = "_".join(t for t in n.split("_") if t not in _NOISE)
     n = re.sub(r"(^|_)(left|right|l|r)(_|$)", "_", n)
     n = re.sub(r"left|right", "", n)
     return re.sub(r"[^a-z0-9]", "", n)
@@ -157,10 +160,9 @@ def auto_match(joint_names: list[str], parents) -> dict[str, int | None]:
                     out[key] = i
                     break
     for part in ("Hips", "Neck", "Head"):
-        for i, c in enumerate(cores):
-            if sides[i] is None and i not in out.values() and re.sub(r"\d+$", "", c) in _AUTO[part]:
-                out[part] = i
-                break
+        hit = next((i for kw in _AUTO[part] for i, c in enumerate(cores)
+                    if sides[i] is None and i not in out.values() and re.sub(r"\d+$", "", c) == kw), None)
+        out[part] = hit
     # spine chain: ancestors of the neck (or of the shoulders) below the hips
     top = out["Neck"] if out["Neck"] is not None else out.get("LeftShoulder") or out.get("LeftArm")
     if top is not None and out["Hips"] is not None:

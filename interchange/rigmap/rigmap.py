@@ -158,22 +158,22 @@ class RigMap:
         self.target_ref = reference_globals(tgt.offsets, tgt.parents, local_from_global_rotations(tg, tgt.parents), tmap)
         src = self.source
         calib = preset.get("calibration", "rest")
-        pose = None
+        candidates = []  # (pose, note): the first standing one is used
         if isinstance(calib, dict) and "axes" in calib:
-            pose = local_from_global_rotations(globals_from_axes(src.names, calib["axes"]), src.parents)
-        elif calib == "pose" or "calibration_pose" in preset:
+            candidates.append((local_from_global_rotations(globals_from_axes(src.names, calib["axes"]), src.parents), "preset axes"))
+        if "calibration_pose" in preset:
             pose = src.rest_rotations.copy()
-            for n, q in preset.get("calibration_pose", {}).items():
+            for n, q in preset["calibration_pose"].items():
                 if n in src.names:
                     pose[src.index(n)] = q
-        if calibration_pose is not None and (pose is None or not self._plausible(pose)):
-            pose = np.asarray(calibration_pose, float)
-            self.notes.append("calibrated on a frame of the clip")
+            candidates.append((pose, f"preset pose ({preset.get('calibration_source', 'stored')})"))
+        candidates.append((src.rest_rotations, "rest pose"))
+        if calibration_pose is not None:
+            candidates.append((np.asarray(calibration_pose, float), "first frame of the clip"))
+        pose = next((p for p, note in candidates if self._plausible(p) and not self.notes.append(f"calibrated on the {note}")), None)
         if pose is None:
-            pose = src.rest_rotations
-        if not self._plausible(pose):
-            raise RigMapError(f"{where}: the rig's reference pose is not a standing pose (legs do not point down); "
-                              "give a standing 'calibration_pose' in a JSON map, or convert a clip that starts standing")
+            raise RigMapError(f"{where}: none of the rig's reference poses ({', '.join(n for _, n in candidates)}) is a standing pose "
+                              "(legs pointing down); give a standing 'calibration_pose' in a JSON map, or convert a clip that starts standing")
         self.source_ref = reference_globals(src.offsets, src.parents, pose, self.mapping, src.end_sites)
         _, sp = fk(pose, src.offsets, src.parents)
         _, tp = fk(quat.identity((len(tgt),)), tgt.offsets, tgt.parents)

@@ -1,0 +1,143 @@
+"""Read and write clips by file extension: BVH, UsdSkel (USD) and glTF 2.0.
+
+``read_clip(path, **opts)`` and ``write_clip(clip, path, template=None, **opts)`` pick
+the module from the extension (case-insensitive); options go to the format's own
+reader or writer (``read_usd(skeleton_path=, animation=)``, ``read_gltf(animation=,
+fps=)``, ``write_usd(variations=, animation_name=)``, ``write_gltf(variations=,
+animation_name=)``, ``write_bvh(channels=, precision=)``).
+
+A file whose content is not what its extension says is refused with a message naming
+what the content looks like. A ``template`` of another format family than the output
+is ignored (the output is then written standalone); BVH takes no template.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .clip import Clip
+from .errors import InputError
+from .fileio import check_not_input
+
+BVH_EXTENSIONS = (".bvh",)
+USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
+GLTF_EXTENSIONS = (".gltf", ".glb")
+READ_EXTENSIONS = BVH_EXTENSIONS + USD_EXTENSIONS + GLTF_EXTENSIONS
+WRITE_EXTENSIONS = (".bvh", ".usd", ".usda", ".usdc", ".gltf", ".glb")
+
+
+def family(path) -> str | None:
+    """'bvh', 'usd' or 'gltf' from the extension, else None."""
+    ext = Path(path).suffix.lower()
+    if ext in BVH_EXTENSIONS:
+        return "bvh"
+    if ext in USD_EXTENSIONS:
+        return "usd"
+    if ext in GLTF_EXTENSIONS:
+        return "gltf"
+    return None
+
+
+def sniff(head: bytes) -> str | None:
+    """What the first bytes of a file look like: 'glb', 'usdc', 'usdz' (or another zip),
+    'usda', 'bvh', 'json' (glTF is JSON), or None."""
+    h = head.lstrip(b"\xef\xbb\xbf")
+    s = h.lstrip()
+    if h.startswith(b"glTF"):
+        return "glb"
+    if h.startswith(b"PXR-USDC"):
+        return "usdc"
+    if h.startswith(b"PK\x03\x04"):
+        return "usdz"
+    if s.startswith(b"#usda"):
+        return "usda"
+    if s[:9].upper() == b"HIERARCHY":
+        return "bvh"
+    if s.startswith(b"{"):
+        return "json"
+    return None
+
+
+_DESCRIBE = {"glb": "it looks like a binary glTF (.glb)", "usdc": "it looks like a binary USD (.usdc)",
+             "usdz": "it looks like a zip archive (.usdz?)", "usda": "it looks like a text USD (.usda)",
+             "bvh": "it looks like a BVH file", "json": "it looks like JSON (.gltf?)"}
+
+
+def describe_content(head: bytes) -> str:
+    """A short phrase for error messages: what the content looks like."""
+    kind = sniff(head)
+    if kind:
+        return _DESCRIBE[kind]
+    if not head:
+        return "it is empty"
+    return "its content is not recognised"
+
+
+def _head(path: Path, n: int = 64) -> bytes:
+    try:
+        with open(path, "rb") as f:
+            return f.read(n)
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e.strerror})") from None
+
+
+def _check_content(path: Path, fam: str) -> None:
+    head = _head(path)
+    kind = sniff(head)
+    expected = {"bvh": {"bvh"}, "usd": {"usda", "usdc", "usdz"}, "gltf": {"glb", "json"}}[fam]
+    ext = path.suffix.lower()
+    if ext == ".usda":
+        expected = {"usda"}
+    elif ext == ".usdc":
+        expected = {"usdc"}
+    elif ext == ".usdz":
+        expected = {"usdz"}
+    elif ext == ".usd":
+        expected = {"usda", "usdc"}
+    elif ext == ".glb":
+        expected = {"glb"}
+    elif ext == ".gltf":
+        expected = {"json"}
+    if kind not in expected:
+        raise InputError(f"{path}: the extension says {ext} but {describe_content(head)}; check the file or rename it")
+
+
+def read_clip(path, **opts) -> Clip:
+    """Read a clip from a .bvh, .usd/.usda/.usdc/.usdz or .gltf/.glb file."""
+    p = Path(path)
+    fam = family(p)
+    if fam is None:
+        raise InputError(f"{path}: unsupported file type {p.suffix or '(no extension)'!r}; "
+                         f"expected one of {', '.join(READ_EXTENSIONS)}")
+    if not p.is_file():
+        raise InputError(f"{path}: no such file")
+    _check_content(p, fam)
+    if fam == "bvh":
+        from .bvh import read_bvh
+        return read_bvh(path, **opts)
+    if fam == "usd":
+        from .usd import read_usd
+        return read_usd(path, **opts)
+    from .gltf import read_gltf
+    return read_gltf(path, **opts)
+
+
+def write_clip(clip: Clip, path, template=None, **opts) -> None:
+    """Write a clip by the output's extension. ``template`` (the original input) is
+    passed on when it is of the same family (USD or glTF) and ignored otherwise."""
+    p = Path(path)
+    fam = family(p)
+    ext = p.suffix.lower()
+    if fam is None or ext not in WRITE_EXTENSIONS:
+        raise InputError(f"{path}: cannot write {ext or '(no extension)'!r}; expected one of {', '.join(WRITE_EXTENSIONS)}")
+    src = clip.source if clip.source and Path(clip.source).exists() else None
+    check_not_input(p, template, src)
+    if template is not None and family(template) != fam:
+        template = None
+    if fam == "bvh":
+        from .bvh import write_bvh
+        return write_bvh(clip, path, **opts)
+    if fam == "usd":
+        from .usd import write_usd
+        return write_usd(clip, path, template=template, **opts)
+    from .gltf import write_gltf
+    return write_gltf(clip, path, template=template, **opts)

@@ -1,0 +1,677 @@
+"""UsdSkel in and out: ``read_usd(path) -> Clip`` and ``write_usd(clip, path)``.
+
+Reading (``.usda``, ``.usdc``, ``.usd``, ``.usdz``)
+    The Skeleton is the only one in the stage, or the one named by ``skeleton_path``
+    (several without it is an error that lists them). Its animation is the SkelAnimation
+    bound through ``skel:animationSource`` (on the Skeleton prim or inherited from an
+    ancestor), or the prim named by ``animation``. Joint topology comes from the
+    ``joints`` tokens (``UsdSkel.Topology``, validated); joint names are ``jointNames``
+    when authored and unique, else the last path element of each token (else the whole
+    token). The rest pose is ``restTransforms`` (joint-local), or is derived from
+    ``bindTransforms`` (skeleton space) when those are missing. Every integer time code in
+    the stage's [start, end] range becomes a frame, sampled with USD's own interpolation;
+    fps = timeCodesPerSecond. Joints the animation leaves out take their rest transform.
+    ``keys`` are the authored time samples of ``rotations`` and ``translations`` (union),
+    except when the file carries ``customData.usdinbetween.keyTimeCodes`` on the
+    SkelAnimation (this writer stores the key frames there, because it writes a sample on
+    every frame).
+
+    A Skeleton with several root joints gets a synthetic root joint, named after the
+    Skeleton prim, standing for skeleton space (``meta["synthetic_root"]``).
+
+Frames and units
+    The Clip is in centimetres and Y up, in world space: translations are scaled by
+    ``metersPerUnit * 100`` and the Skeleton prim's local-to-world transform (at the start
+    time code, when it is rotation + translation + uniform scale) is folded into the root
+    joint. **Z-up stages are converted on read** by a basis change applied to the root
+    joint only: world (x, y, z) -> (x, z, -y), i.e. a -90 degree turn about X
+    pre-multiplied onto the root rotation and applied to the root translation. Joint-local
+    rotations of all other joints are unchanged, so the rig's own joint frames survive
+    bit for bit; the writer undoes the same transform (``meta["root_frame"]``).
+
+Writing (``.usda`` or ``.usdc``/``.usd`` by extension; ``.usdz`` is refused)
+    Without ``template``: a standalone stage, Y up, metersPerUnit 0.01 (cm):
+    ``/<Name>`` SkelRoot (defaultPrim) > ``Skeleton`` (joints, jointNames, restTransforms,
+    bindTransforms = rest in skeleton space, SkelBindingAPI with skel:animationSource) >
+    ``<animation_name>`` SkelAnimation with translations and rotations sampled on every
+    frame and constant scales authored as a default.
+
+    With ``template`` (the original input stage): a new small layer that **sublayers the
+    template** (relative asset path) and adds only the animation: a new SkelAnimation
+    child ``<animation_name>`` of the template's Skeleton prim and a stronger
+    ``skel:animationSource`` on that Skeleton. Meshes, materials, bindings and the
+    original SkelAnimation are kept untouched in the template; the output must stay next
+    to a template it can still find (the path is relative). The template's upAxis,
+    metersPerUnit, defaultPrim and skeleton transform are honoured when converting back.
+    A sublayer (rather than a reference) keeps every prim at its own path, so bindings and
+    relationships in the template still resolve.
+
+    ``variations``: a list of clips written as a variant set ``clip`` on the Skeleton prim,
+    variants ``f"{animation_name}_{k}"``, each defining its own ``<animation_name>``
+    SkelAnimation child and setting skel:animationSource (also authored outside the
+    variants, so it beats a template's own binding); the selection is the first one. The
+    output then holds exactly these clips; ``clip`` supplies the skeleton and fps.
+
+    Key frames are stored as ``customData.usdinbetween.keyTimeCodes`` on each
+    SkelAnimation so a read-back gives the same ``Clip.keys``.
+"""
+from __future__ import annotations
+
+import os
+import re
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import quat
+from .clip import Clip
+from .errors import InputError
+from .fileio import atomic_path, check_not_input
+from .skeleton import Skeleton
+
+READ_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
+WRITE_EXTENSIONS = (".usd", ".usda", ".usdc")
+KEYS_CUSTOM_DATA = "usdinbetween:keyTimeCodes"
+
+# World (x, y, z) of a Z-up stage -> (x, z, -y) in Y up: -90 degrees about X.
+_ZUP_TO_YUP = quat.from_angle_axis(-np.pi / 2, np.array([1.0, 0.0, 0.0]))
+_UNIT_TOL = 1e-2  # |norm - 1| above this is refused; below it quaternions are normalised
+
+
+def _pxr():
+    try:
+        from pxr import Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
+    except ImportError as e:  # pragma: no cover - usd-core is a dependency
+        raise InputError(f"USD support needs usd-core (pip install usd-core): {e}") from None
+    return Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
+
+
+def _tf_message(e: Exception) -> str:
+    """The first quoted message of a Tf.ErrorException, else its text."""
+    text = str(e)
+    m = re.search(r" : '(.*?)'\s*$", text, re.M)
+    if m:
+        return m.group(1)
+    return " ".join(text.split())[:300]
+
+
+# --- opening and finding -------------------------------------------------------------
+
+def _check_file(path: str) -> None:
+    p = Path(path)
+    ext = p.suffix.lower()
+    if ext not in READ_EXTENSIONS:
+        raise InputError(f"{path}: not a USD file name (expected one of {', '.join(READ_EXTENSIONS)})")
+    if not p.is_file():
+        raise InputError(f"{path}: no such file")
+    with open(p, "rb") as f:
+        head = f.read(64)
+    ok = {
+        ".usdc": head.startswith(b"PXR-USDC"),
+        ".usda": head.lstrip().startswith(b"#usda"),
+        ".usdz": head.startswith(b"PK\x03\x04"),
+        ".usd": head.startswith(b"PXR-USDC") or head.lstrip().startswith(b"#usda"),
+    }[ext]
+    if not ok:
+        from .formats import describe_content
+        raise InputError(f"{path}: not a {ext} file ({describe_content(head)}); check the file or its extension")
+
+
+def _open_stage(path: str):
+    _, Sdf, Tf, Usd, _, _, _ = _pxr()
+    _check_file(path)
+    # A layer still held open in this process (an earlier read or write of the same
+    # file) would be reused from the registry: reload it so the file on disk is read.
+    old = Sdf.Layer.Find(str(Path(path).resolve()))
+    if old is not None and not old.dirty:
+        try:
+            old.Reload(force=True)
+        except Exception:  # noqa: BLE001 - a failed reload falls through to Open
+            pass
+    try:
+        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
+    except Tf.ErrorException as e:
+        raise InputError(f"{path}: cannot open as USD: {_tf_message(e)}") from None
+    if stage is None:
+        raise InputError(f"{path}: cannot open as USD")
+    errors = list(stage.GetCompositionErrors()) if hasattr(stage, "GetCompositionErrors") else []
+    if errors:
+        msgs = "; ".join(str(e).strip() for e in errors[:5])
+        more = f" (and {len(errors) - 5} more)" if len(errors) > 5 else ""
+        raise InputError(f"{path}: composition error: {msgs}{more}; fix or restore the missing layers")
+    return stage
+
+
+def _all_of(stage, schema_name: str) -> list:
+    _, _, _, Usd, _, _, _ = _pxr()
+    pred = Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)
+    return [p for p in Usd.PrimRange.Stage(stage, pred) if p.GetTypeName() == schema_name]
+
+
+def _find_skeleton(stage, path: str, skeleton_path=None):
+    skels = _all_of(stage, "Skeleton")
+    listing = ", ".join(str(p.GetPath()) for p in skels[:20]) or "none"
+    if skeleton_path is not None:
+        prim = stage.GetPrimAtPath(str(skeleton_path))
+        if not prim or prim.GetTypeName() != "Skeleton":
+            raise InputError(f"{path}: no Skeleton prim at {skeleton_path} (Skeletons in the stage: {listing})")
+        return prim
+    if not skels:
+        raise InputError(f"{path}: no UsdSkel Skeleton prim in the stage; nothing to animate")
+    if len(skels) > 1:
+        raise InputError(f"{path}: {len(skels)} Skeleton prims ({listing}); choose one with skeleton_path")
+    return skels[0]
+
+
+def _joint_names(skel, tokens: list[str]) -> list[str]:
+    names_attr = skel.GetJointNamesAttr() if hasattr(skel, "GetJointNamesAttr") else None
+    if names_attr is not None and names_attr.HasAuthoredValue():
+        names = [str(n) for n in (names_attr.Get() or [])]
+        if len(names) == len(tokens) and len(set(names)) == len(names) and all(names):
+            return names
+    leaves = [t.rstrip("/").split("/")[-1] for t in tokens]
+    if len(set(leaves)) == len(leaves):
+        return leaves
+    return list(tokens)
+
+
+def _decompose(m: np.ndarray, what: str):
+    """Row-vector 4x4 matrices (..., 4, 4) -> translations, w-first quaternions, scales."""
+    m = np.asarray(m, dtype=np.float64)
+    t = m[..., 3, :3].copy()
+    rows = m[..., :3, :3]
+    s = np.linalg.norm(rows, axis=-1)
+    if not np.isfinite(m).all():
+        raise InputError(f"{what}: non-finite matrix")
+    if (s < 1e-12).any():
+        raise InputError(f"{what}: a transform has zero scale")
+    rrow = rows / s[..., :, None]  # = R^T of the column-vector rotation
+    det = np.linalg.det(rrow)
+    if (det < 0).any():
+        raise InputError(f"{what}: a transform is mirrored (negative scale); not supported")
+    r = np.swapaxes(rrow, -1, -2)
+    return t, quat.from_matrix(r), s
+
+
+def _compose(t: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Row-vector 4x4 matrices from translations and w-first quaternions."""
+    t = np.asarray(t, dtype=np.float64)
+    m = np.zeros(t.shape[:-1] + (4, 4))
+    m[..., :3, :3] = np.swapaxes(quat.to_matrix(q), -1, -2)
+    m[..., 3, :3] = t
+    m[..., 3, 3] = 1.0
+    return m
+
+
+@dataclass
+class _SkelInfo:
+    prim_path: str
+    tokens: list            # the Skeleton's joint tokens (file order)
+    names: list             # clip joint names (synthetic root first when there is one)
+    parents: np.ndarray     # clip parents
+    rest_t: np.ndarray      # (Jc, 3) clip-order rest translations, file units (synthetic: 0)
+    rest_q: np.ndarray      # (Jc, 4) w-first
+    rest_s: np.ndarray      # (Jc, 3)
+    synthetic_root: bool
+    frame_q: np.ndarray     # root frame: x_cm_yup = scale * rotate(frame_q, x_file) + frame_t
+    frame_t: np.ndarray
+    frame_scale: float
+    meters_per_unit: float
+    up_axis: str
+    warnings: list
+
+
+def _skeleton_info(stage, prim, path: str, time: float) -> _SkelInfo:
+    _, _, _, Usd, UsdGeom, UsdSkel, _ = _pxr()
+    skel = UsdSkel.Skeleton(prim)
+    where = f"{path}: Skeleton {prim.GetPath()}"
+    root = UsdSkel.Root.Find(prim)
+    cache = UsdSkel.Cache()
+    if root:
+        cache.Populate(root, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate))
+    sq = cache.GetSkelQuery(skel)
+    if not sq:
+        raise InputError(f"{where}: not a valid skeleton (check its joints attribute)")
+    tokens = [str(t) for t in sq.GetJointOrder()]
+    if not tokens:
+        raise InputError(f"{where}: has no joints")
+    topo = sq.GetTopology()
+    ok, why = topo.Validate()
+    if not ok:
+        raise InputError(f"{where}: invalid joint topology: {why}")
+    parents = np.asarray(list(topo.GetParentIndices()), dtype=np.int64)
+    J = len(tokens)
+    warn: list[str] = []
+
+    rest = skel.GetRestTransformsAttr().Get()
+    if rest is not None and len(rest) == J:
+        local = np.asarray(rest, dtype=np.float64).reshape(J, 4, 4)
+    else:
+        bind = skel.GetBindTransformsAttr().Get()
+        if bind is None or len(bind) != J:
+            got = "no" if rest is None else f"{len(rest)}"
+            raise InputError(f"{where}: has {got} restTransforms and no usable bindTransforms for its {J} joints")
+        bind = np.asarray(bind, dtype=np.float64).reshape(J, 4, 4)
+        # skel = local * parentSkel (row vectors) -> local = skel * inv(parentSkel).
+        local = bind.copy()
+        has_p = parents >= 0
+        local[has_p] = bind[has_p] @ np.linalg.inv(bind[parents[has_p]])
+        warn.append("restTransforms missing: rest pose derived from bindTransforms")
+    rest_t, rest_q, rest_s = _decompose(local, f"{where} rest transforms")
+    if not np.allclose(rest_s, 1.0, atol=1e-4):
+        warn.append("rest transforms carry scale; scale is ignored")
+
+    names = _joint_names(skel, tokens)
+    roots = np.nonzero(parents < 0)[0]
+    synthetic = len(roots) > 1
+    if synthetic:
+        root_name = prim.GetName()
+        while root_name in names:
+            root_name += "_root"
+        names = [root_name] + names
+        parents = np.concatenate([[-1], np.where(parents < 0, 0, parents + 1)])
+        rest_t = np.concatenate([np.zeros((1, 3)), rest_t])
+        rest_q = np.concatenate([quat.identity((1,)), rest_q])
+        rest_s = np.concatenate([np.ones((1, 3)), rest_s])
+
+    mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
+    if not (np.isfinite(mpu) and mpu > 0):
+        raise InputError(f"{path}: metersPerUnit {mpu} is not positive")
+    up = str(UsdGeom.GetStageUpAxis(stage)).upper()
+    fq = quat.identity()
+    ft = np.zeros(3)
+    fs = mpu * 100.0
+    world = np.asarray(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode(time)), dtype=np.float64)
+    if not np.allclose(world, np.eye(4), atol=1e-12):
+        try:
+            wt, wq, ws = _decompose(world, f"{where} local-to-world transform")
+            if np.allclose(ws, ws.mean(), rtol=1e-5) and np.allclose(world[:3, 3], 0, atol=1e-9):
+                fq, ft, fs = wq, wt * fs, fs * float(ws.mean())
+            else:
+                warn.append("Skeleton prim transform has shear or non-uniform scale; it is ignored")
+        except InputError as e:
+            warn.append(f"{e}; it is ignored")
+    if up == "Z":
+        fq = quat.mul(_ZUP_TO_YUP, fq)
+        ft = quat.rotate(_ZUP_TO_YUP, ft)
+    elif up != "Y":
+        raise InputError(f"{path}: upAxis {up!r} is neither Y nor Z")
+    return _SkelInfo(str(prim.GetPath()), tokens, names, parents, rest_t, rest_q, rest_s, synthetic,
+                     fq, ft, fs, mpu, up, warn)
+
+
+def _bound_animation(stage, skel_prim, path: str, animation=None):
+    _, _, _, _, _, UsdSkel, _ = _pxr()
+    anims = _all_of(stage, "SkelAnimation")
+    listing = ", ".join(str(p.GetPath()) for p in anims[:20]) or "none"
+    if animation is not None:
+        prim = stage.GetPrimAtPath(str(animation))
+        if not prim or prim.GetTypeName() != "SkelAnimation":
+            raise InputError(f"{path}: no SkelAnimation prim at {animation} (SkelAnimations in the stage: {listing})")
+        return prim
+    p = skel_prim
+    while p and not p.IsPseudoRoot():
+        rel = UsdSkel.BindingAPI(p).GetAnimationSourceRel()
+        if rel and rel.HasAuthoredTargets():
+            targets = rel.GetForwardedTargets()
+            if not targets:
+                raise InputError(f"{path}: skel:animationSource on {p.GetPath()} targets nothing; "
+                                 f"SkelAnimations in the stage: {listing}")
+            prim = stage.GetPrimAtPath(targets[0])
+            if not prim or prim.GetTypeName() != "SkelAnimation":
+                raise InputError(f"{path}: skel:animationSource on {p.GetPath()} targets {targets[0]}, "
+                                 f"which is not a SkelAnimation prim (SkelAnimations in the stage: {listing})")
+            return prim
+        p = p.GetParent()
+    raise InputError(f"{path}: Skeleton {skel_prim.GetPath()} has no skel:animationSource "
+                     f"(SkelAnimations in the stage: {listing}); pass animation=PRIM_PATH")
+
+
+def _check_quats(q: np.ndarray, where: str, names, times) -> np.ndarray:
+    """Refuse non-finite or clearly non-unit quaternions; normalise near-unit ones."""
+    n = np.linalg.norm(q, axis=-1)
+    bad = ~np.isfinite(q).all(axis=-1) | (np.abs(n - 1.0) > _UNIT_TOL)
+    if bad.any():
+        t, j = np.argwhere(bad)[0]
+        v = q[t, j]
+        what = "non-finite" if not np.isfinite(v).all() else f"non-unit (|q| = {n[t, j]:.4g})"
+        raise InputError(f"{where}: {what} rotation at time code {times[t]:g}, joint {names[j]!r}")
+    return q / n[..., None]
+
+
+# --- reading ---------------------------------------------------------------------
+
+def read_usd(path, skeleton_path=None, animation=None) -> Clip:
+    """Read the animated UsdSkel Skeleton of a stage as a Clip (cm, Y up, w-first)."""
+    _, _, Tf, Usd, _, UsdSkel, _ = _pxr()
+    path = str(path)
+    stage = _open_stage(path)
+    skel_prim = _find_skeleton(stage, path, skeleton_path)
+    anim_prim = _bound_animation(stage, skel_prim, path, animation)
+    anim = UsdSkel.Animation(anim_prim)
+    where = f"{path}: SkelAnimation {anim_prim.GetPath()}"
+
+    tr_attr, rot_attr = anim.GetTranslationsAttr(), anim.GetRotationsAttr()
+    samples = sorted(set(tr_attr.GetTimeSamples()) | set(rot_attr.GetTimeSamples()))
+    if stage.HasAuthoredTimeCodeRange():
+        start, end = float(stage.GetStartTimeCode()), float(stage.GetEndTimeCode())
+    elif samples:
+        start, end = float(samples[0]), float(samples[-1])
+    else:
+        start = end = 0.0
+    if not (np.isfinite(start) and np.isfinite(end)) or end < start:
+        raise InputError(f"{path}: time code range [{start}, {end}] is empty")
+    tcps = float(stage.GetTimeCodesPerSecond())
+    T = int(np.floor(end - start + 1e-6)) + 1
+    times = start + np.arange(T, dtype=np.float64)
+
+    info = _skeleton_info(stage, skel_prim, path, start)
+    off = 1 if info.synthetic_root else 0
+    J = len(info.names)
+    anim_tokens = [str(t) for t in (anim.GetJointsAttr().Get() or [])]
+    index = {t: i + off for i, t in enumerate(info.tokens)}
+    src = np.array([i for i, t in enumerate(anim_tokens) if t in index], dtype=np.int64)
+    dst = np.array([index[anim_tokens[i]] for i in src], dtype=np.int64)
+    if not anim_tokens:
+        raise InputError(f"{where}: has no joints attribute; it animates nothing")
+    if len(src) == 0:
+        raise InputError(f"{where}: none of its joints are joints of Skeleton {info.prim_path}")
+
+    def sample(attr, width):
+        if not attr.HasValue():
+            return None
+        out = np.empty((T, len(anim_tokens), width), dtype=np.float64)
+        for f, tc in enumerate(times):
+            v = attr.Get(Usd.TimeCode(tc))
+            a = np.asarray(v, dtype=np.float64) if v is not None else np.empty((0, width))
+            if a.shape != (len(anim_tokens), width):
+                raise InputError(f"{where}: {attr.GetName()} has {len(a)} values at time {tc:g} "
+                                 f"for {len(anim_tokens)} joints")
+            out[f] = a
+        return out
+
+    try:
+        trans = sample(tr_attr, 3)
+        rots = sample(rot_attr, 4)
+        scales = sample(anim.GetScalesAttr(), 3)
+    except Tf.ErrorException as e:
+        raise InputError(f"{where}: cannot read samples: {_tf_message(e)}") from None
+
+    rot = np.repeat(info.rest_q[None], T, axis=0)
+    pos = np.repeat(info.rest_t[None], T, axis=0)
+    anames = [anim_tokens[i] for i in src]
+    if rots is not None and len(src):
+        r = _check_quats(rots[:, src], where, anames, times)
+        rot[:, dst] = np.concatenate([r[..., 3:], r[..., :3]], axis=-1)  # xyzw -> wxyz
+    if trans is not None and len(src):
+        t = trans[:, src]
+        if not np.isfinite(t).all():
+            f, j = np.argwhere(~np.isfinite(t).all(axis=-1))[0]
+            raise InputError(f"{where}: non-finite translation at time {times[f]:g}, joint {anames[j]!r}")
+        pos[:, dst] = t
+    warn = list(info.warnings)
+    if scales is not None and not np.allclose(scales[np.isfinite(scales)], 1.0, atol=1e-3):
+        warn.append("animated scales differ from 1; scale is ignored")
+
+    # Units and frame: file units -> cm, skeleton space -> world Y up (root joint only).
+    sc = info.frame_scale
+    offsets = info.rest_t * sc
+    rest_rot = info.rest_q.copy()
+    pos = pos * sc
+    rest_rot[0] = quat.mul(info.frame_q, rest_rot[0])
+    offsets[0] = quat.rotate(info.frame_q, info.rest_t[0]) * sc + info.frame_t
+    rot[:, 0] = quat.mul(info.frame_q, rot[:, 0])
+    pos[:, 0] = quat.rotate(info.frame_q, pos[:, 0]) + info.frame_t
+    rot = quat.unroll(rot, axis=0)
+
+    keys = np.zeros(T, dtype=bool)
+    stored = anim_prim.GetCustomDataByKey(KEYS_CUSTOM_DATA)
+    key_times = None
+    if stored is not None:
+        kt = np.asarray(list(stored), dtype=np.float64)
+        if kt.size and np.isfinite(kt).all() and (kt >= start - 1e-6).all() and (kt <= end + 1e-6).all():
+            key_times = kt
+        else:
+            warn.append(f"customData {KEYS_CUSTOM_DATA} is out of the time range; using time samples as keys")
+    if key_times is None:
+        key_times = np.asarray(samples, dtype=np.float64)
+    if key_times.size:
+        k = np.rint(key_times - start).astype(np.int64)
+        keys[k[(k >= 0) & (k < T)]] = True
+    if not keys.any() and not samples:
+        keys[:] = True  # only default values: a single still pose, authored
+
+    for w in warn:
+        warnings.warn(f"{path}: {w}", stacklevel=2)
+    skeleton = Skeleton(names=info.names, parents=info.parents, offsets=offsets, rest_rotations=rest_rot,
+                        units="centimeters", up_axis="Y", name=skel_prim.GetName())
+    meta = dict(format="usd", path=str(Path(path).resolve()), skeleton_path=info.prim_path,
+                animation_path=str(anim_prim.GetPath()), metersPerUnit=info.meters_per_unit,
+                upAxis=info.up_axis, start_time_code=start, end_time_code=end, timeCodesPerSecond=tcps,
+                joint_tokens=list(info.tokens), synthetic_root=info.synthetic_root,
+                root_frame=dict(rotation=info.frame_q.tolist(), translation=info.frame_t.tolist(),
+                                scale=info.frame_scale),
+                warnings=warn)
+    clip = Clip(skeleton, rot, pos, fps=tcps, keys=keys, name=anim_prim.GetName(), source=path, meta=meta)
+    return clip
+
+
+# --- writing ---------------------------------------------------------------------
+
+def _valid_identifier(name: str) -> str:
+    _, _, Tf, _, _, _, _ = _pxr()
+    return Tf.MakeValidIdentifier(str(name)) or "joint"
+
+
+def _joint_tokens(skeleton: Skeleton) -> list[str]:
+    tokens: list[str] = []
+    used: set[str] = set()
+    for j, name in enumerate(skeleton.names):
+        base = _valid_identifier(name)
+        p = skeleton.parents[j]
+        prefix = tokens[p] + "/" if p >= 0 else ""
+        tok, k = prefix + base, 1
+        while tok in used:
+            tok, k = f"{prefix}{base}_{k}", k + 1
+        used.add(tok)
+        tokens.append(tok)
+    return tokens
+
+
+def _to_file_space(clip: Clip, fq, ft, fs, synthetic: bool):
+    """Clip (cm, Y up, world) -> file-space local translations and rotations for the
+    clip's joints: the inverse of the reader's root-frame fold."""
+    rot = quat.normalize(clip.rotations).copy()
+    pos = clip.positions / fs
+    iq = quat.inv(fq)
+    roots = [0]
+    if synthetic:
+        # Compose the synthetic root's (normally identity) motion into the real roots.
+        roots = [c for c in range(1, len(clip.skeleton)) if clip.skeleton.parents[c] == 0]
+        q0, p0 = rot[:, 0:1], clip.positions[:, 0:1]
+        wq = quat.mul(q0, rot[:, roots])
+        wp = p0 + quat.rotate(q0, clip.positions[:, roots])
+    else:
+        wq, wp = rot[:, :1], clip.positions[:, :1]
+    rot[:, roots] = quat.mul(iq, wq)
+    pos[:, roots] = quat.rotate(iq, wp - ft) / fs
+    return rot, pos
+
+
+def _check_clips(clip: Clip, variations) -> list[Clip]:
+    clips = list(variations) if variations else [clip]
+    for k, c in enumerate(clips):
+        if not isinstance(c, Clip):
+            raise InputError(f"variation {k} is not a Clip")
+        if not c.skeleton.same_topology(clip.skeleton):
+            raise InputError(f"variation {k} ({c.name or c.source}) has a different skeleton from the clip")
+        c.check_finite()
+    return clips
+
+
+def _author_animation(stage, layer, anim_path, tokens, rot, pos, keys_tc, start):
+    """Define a SkelAnimation at ``anim_path`` (in the stage's current edit target) with
+    one sample per frame; rot (T, J, 4) w-first, pos (T, J, 3), file units."""
+    _, Sdf, _, Usd, _, UsdSkel, Vt = _pxr()
+    anim = UsdSkel.Animation.Define(stage, anim_path)
+    anim.CreateJointsAttr(tokens)
+    t_attr = anim.CreateTranslationsAttr()
+    r_attr = anim.CreateRotationsAttr()
+    anim.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((len(tokens), 3), dtype=np.float16)))
+    anim.GetPrim().SetCustomDataByKey(KEYS_CUSTOM_DATA, Vt.DoubleArray([float(k) for k in keys_tc]))
+    et = stage.GetEditTarget()
+    t_spec, r_spec = et.MapToSpecPath(t_attr.GetPath()), et.MapToSpecPath(r_attr.GetPath())
+    q = quat.normalize(rot)
+    qx = np.ascontiguousarray(np.concatenate([q[..., 1:], q[..., :1]], axis=-1), dtype=np.float32)
+    px = np.ascontiguousarray(pos, dtype=np.float32)
+    with Sdf.ChangeBlock():
+        for f in range(q.shape[0]):
+            tc = start + f
+            layer.SetTimeSample(t_spec, tc, Vt.Vec3fArray.FromNumpy(px[f]))
+            layer.SetTimeSample(r_spec, tc, Vt.QuatfArray.FromNumpy(qx[f]))
+    return anim
+
+
+def _template_target(clip: Clip, template: str):
+    """Open the template; return (stage, skeleton prim, _SkelInfo, clip->file joint map)."""
+    stage = _open_stage(template)
+    sp = clip.meta.get("skeleton_path")
+    prim = stage.GetPrimAtPath(sp) if sp else None
+    if not prim or prim.GetTypeName() != "Skeleton":
+        prim = _find_skeleton(stage, template, None)
+    start = float(stage.GetStartTimeCode()) if stage.HasAuthoredTimeCodeRange() else 0.0
+    info = _skeleton_info(stage, prim, template, start)
+    by_name = {n: i for i, n in enumerate(info.names)}
+    extra = [n for n in clip.skeleton.names if n not in by_name]
+    if extra:
+        raise InputError(f"{template}: Skeleton {info.prim_path} has no joints {extra[:8]} of the clip; "
+                         f"write without a template or map the clip onto this rig first")
+    cidx = np.array([by_name[n] for n in clip.skeleton.names])
+    if cidx[0] != 0:
+        raise InputError(f"{template}: the clip's root joint {clip.skeleton.names[0]!r} is not the root of "
+                         f"Skeleton {info.prim_path} ({info.names[0]!r})")
+    p = clip.skeleton.parents
+    wrong = [clip.skeleton.names[j] for j in range(1, len(p)) if info.parents[cidx[j]] != cidx[p[j]]]
+    if wrong:
+        raise InputError(f"{template}: joints {wrong[:8]} have other parents in Skeleton {info.prim_path} "
+                         f"than in the clip")
+    return stage, prim, info, cidx
+
+
+def write_usd(clip: Clip, path, template=None, variations=None, animation_name: str = "inbetween") -> None:
+    """Write ``clip`` (or ``variations`` as a variant set) as a UsdSkel stage; see the
+    module docstring for the layout, the template rule and units."""
+    _, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext not in WRITE_EXTENSIONS:
+        hint = " (write .usdc, then package it with UsdUtils.CreateNewUsdzPackage)" if ext == ".usdz" else ""
+        raise InputError(f"{path}: cannot write USD with extension {ext!r}; use .usda or .usdc{hint}")
+    src = clip.source if clip.source and Path(clip.source).exists() else None
+    check_not_input(path, template, src)
+    clips = _check_clips(clip, variations)
+    anim_name = base_name = _valid_identifier(animation_name)
+    fps = float(clip.fps)
+
+    if template is not None:
+        template = str(template)
+        tstage, tprim, info, cidx = _template_target(clip, template)
+        taken = {c.GetName() for c in tprim.GetAllChildren()}
+        base, k = anim_name, 1
+        while anim_name in taken:  # never merge into a prim the template already has
+            anim_name, k = f"{base}_{k}", k + 1
+        start = float(tstage.GetStartTimeCode()) if tstage.HasAuthoredTimeCodeRange() else 0.0
+        fq, ft, fs = info.frame_q, info.frame_t, info.frame_scale
+        synthetic = info.synthetic_root
+        off = 1 if synthetic else 0
+        # Joints animated: the clip's joints, in the template Skeleton's own order.
+        order = np.argsort(cidx)
+        order = order[cidx[order] >= off]
+        tokens = [info.tokens[cidx[j] - off] for j in order]
+        skel_path = info.prim_path
+        up = UsdGeom.GetStageUpAxis(tstage)
+        mpu = UsdGeom.GetStageMetersPerUnit(tstage)
+        dp = tstage.GetDefaultPrim()
+        default_prim = dp.GetName() if dp else None
+        if default_prim is None:
+            roots = [p for p in tstage.GetPseudoRoot().GetChildren()]
+            default_prim = roots[0].GetName() if roots else None
+        del tstage
+    else:
+        start = 0.0
+        fq, ft, fs = quat.identity(), np.zeros(3), 1.0
+        synthetic = False
+        order = np.arange(len(clip.skeleton))
+        tokens = _joint_tokens(clip.skeleton)
+        root_name = _valid_identifier(clip.skeleton.name or "Rig")
+        if root_name == "Skeleton":
+            root_name = "Rig"
+        skel_path = f"/{root_name}/Skeleton"
+        up, mpu, default_prim = UsdGeom.Tokens.y, 0.01, root_name
+
+    T_max = max(c.num_frames for c in clips)
+    with atomic_path(path) as tmp:
+        layer = Sdf.Layer.CreateNew(str(tmp))
+        if layer is None:
+            raise InputError(f"{path}: cannot create a USD layer at {tmp}")
+        try:
+            if template is not None:
+                rel = os.path.relpath(Path(template).resolve(), path.resolve().parent)
+                rel = rel.replace(os.sep, "/")
+                layer.subLayerPaths.append(rel if rel.startswith("../") else "./" + rel)
+            stage = Usd.Stage.Open(layer)
+            if template is not None:
+                errors = list(stage.GetCompositionErrors())
+                if errors:
+                    raise InputError(f"{path}: cannot compose the template {template}: {errors[0]}")
+            UsdGeom.SetStageUpAxis(stage, up)
+            UsdGeom.SetStageMetersPerUnit(stage, mpu)
+            stage.SetTimeCodesPerSecond(fps)
+            stage.SetFramesPerSecond(fps)
+            stage.SetStartTimeCode(start)
+            stage.SetEndTimeCode(start + T_max - 1)
+            if template is None:
+                skel_root = UsdSkel.Root.Define(stage, f"/{default_prim}")
+                stage.SetDefaultPrim(skel_root.GetPrim())
+                skel = UsdSkel.Skeleton.Define(stage, skel_path)
+                skel.CreateJointsAttr(tokens)
+                if hasattr(skel, "CreateJointNamesAttr"):
+                    skel.CreateJointNamesAttr(list(clip.skeleton.names))
+                rest = _compose(clip.skeleton.offsets, quat.normalize(clip.skeleton.rest_rotations))
+                rest_arr = Vt.Matrix4dArray.FromNumpy(np.ascontiguousarray(rest))
+                skel.CreateRestTransformsAttr(rest_arr)
+                skel.CreateBindTransformsAttr(UsdSkel.ConcatJointTransforms(UsdSkel.Topology(tokens), rest_arr))
+                skel_prim = skel.GetPrim()
+            else:
+                if default_prim:
+                    layer.defaultPrim = default_prim
+                skel_prim = stage.OverridePrim(skel_path)
+            binding = UsdSkel.BindingAPI.Apply(skel_prim)
+            anim_path = Sdf.Path(skel_path).AppendChild(anim_name)
+            binding.CreateAnimationSourceRel().SetTargets([anim_path])
+
+            def author(c: Clip):
+                rot, pos = _to_file_space(c, fq, ft, fs, synthetic)
+                keys_tc = start + np.nonzero(c.keys)[0]
+                _author_animation(stage, layer, anim_path, tokens, rot[:, order], pos[:, order], keys_tc, start)
+
+            if variations:
+                vset = skel_prim.GetVariantSets().AddVariantSet("clip")
+                names = [f"{base_name}_{k}" for k in range(len(clips))]
+                for name, c in zip(names, clips):
+                    vset.AddVariant(name)
+                    vset.SetVariantSelection(name)
+                    with vset.GetVariantEditContext():
+                        author(c)
+                        binding.CreateAnimationSourceRel().SetTargets([anim_path])
+                vset.SetVariantSelection(names[0])
+            else:
+                author(clips[0])
+            layer.Save()
+        except Tf.ErrorException as e:
+            raise InputError(f"{path}: cannot write USD: {_tf_message(e)}") from None
+        finally:
+            stage = None
+            layer = None
