@@ -51,11 +51,13 @@ def _arm_down(pos, names, angle_deg):
     return pos
 
 
-def mixamo_rig(rng, spelling="mixamorig:"):
+def mixamo_rig(rng, spelling="mixamorig:", frames="random"):
+    """Mixamo-named rig in a T-pose rest; ``frames="identity"`` makes the zero pose the
+    T-pose, as in a BVH export (BVH has no rest rotations)."""
     sk = lafan1()
     pos = lafan1_tpose_positions(0.9)
     names = [spelling + ("LeftToeBase" if n == "LeftToe" else "RightToeBase" if n == "RightToe" else n) for n in sk.names]
-    return rig_from_positions(names, list(sk.parents), pos, rng)
+    return rig_from_positions(names, list(sk.parents), pos, rng, frames=frames)
 
 
 def ue5_rig(rng, a_pose=45.0):

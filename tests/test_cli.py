@@ -1,0 +1,105 @@
+"""The command line: convert / convert-dataset / info, exit status 2 on bad input,
+nothing half-written, inputs never overwritten."""
+import subprocess
+import sys
+import tarfile
+
+import numpy as np
+import pytest
+
+from usdinbetween.interchange.bvh import read_bvh, write_bvh
+from usdinbetween.interchange.clip import Clip
+from usdinbetween.interchange.kinematics import clip_fk
+from usdinbetween.interchange.skeleton import lafan1
+from usdinbetween.runtime.cli import main
+
+from conftest_shared import bandai_bvh
+from rigs import mixamo_rig, random_lafan1_motion
+
+
+def run(*args):
+    return main([str(a) for a in args])
+
+
+def test_convert_bandai_onto_lafan1(tmp_path, capsys):
+    src = bandai_bvh(tmp_path)
+    before = src.read_bytes()
+    out = tmp_path / "walk_lafan1.bvh"
+    assert run("convert", src, out) == 0
+    c = read_bvh(out)
+    assert c.skeleton.names == lafan1().names
+    assert np.allclose(c.skeleton.offsets, lafan1().offsets, atol=1e-5)
+    assert src.read_bytes() == before
+    assert "rig map bandai" in capsys.readouterr().out
+
+
+def test_convert_lafan1_onto_rig_and_back(tmp_path):
+    rng = np.random.default_rng(0)
+    rig = mixamo_rig(rng, frames="identity")
+    from usdinbetween.interchange.rigmap import RigMap
+    rm = RigMap.build(rig, None)
+    motion = random_lafan1_motion(rng)
+    src = tmp_path / "mixamo.bvh"
+    write_bvh(rm.from_lafan1(motion), src)
+    out = tmp_path / "lafan.bvh"
+    assert run("convert", src, out) == 0
+    _, p0 = clip_fk(motion)
+    _, p1 = clip_fk(read_bvh(out))
+    assert np.abs(p0 - p1).max() < 1e-3
+
+
+def test_info_prints_correspondence(tmp_path, capsys):
+    src = bandai_bvh(tmp_path)
+    assert run("info", src) == 0
+    out = capsys.readouterr().out
+    assert "preset bandai" in out and "Spine1" in out and "absent" in out and "UpperLeg_L" in out
+
+
+def test_bad_bvh_exit_2_and_no_output(tmp_path, capsys):
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n}\nMOTION\nFrames: 2\nFrame Time: 0.0333\n0 0 0 0 0\n")
+    out = tmp_path / "out.bvh"
+    assert run("convert", bad, out) == 2
+    err = capsys.readouterr().err
+    assert "bad.bvh" in err and err.count("\n") == 1
+    assert not out.exists()
+    assert not list(tmp_path.glob(".out*"))
+
+
+def test_unmappable_rig_exit_2(tmp_path, capsys):
+    from usdinbetween.interchange.skeleton import Skeleton
+    sk = Skeleton(["a", "b"], [-1, 0], [[0, 0, 0], [0, 10, 0]])
+    clip = Clip.from_root(sk, np.tile([1.0, 0, 0, 0], (3, 2, 1)), np.zeros((3, 3)))
+    src = tmp_path / "two.bvh"
+    write_bvh(clip, src)
+    assert run("convert", src, tmp_path / "o.bvh") == 2
+    assert "cannot map the rig" in capsys.readouterr().err
+
+
+def test_output_equal_to_input_refused(tmp_path, capsys):
+    src = bandai_bvh(tmp_path)
+    before = src.read_bytes()
+    assert run("convert", src, src) == 2
+    assert src.read_bytes() == before
+    assert "input" in capsys.readouterr().err
+
+
+def test_convert_dataset_tree_and_archive(tmp_path, capsys):
+    src = bandai_bvh(tmp_path)
+    tree = tmp_path / "tree" / "sub"
+    tree.mkdir(parents=True)
+    (tree / "a.bvh").write_bytes(src.read_bytes())
+    (tree / "broken.bvh").write_text("HIERARCHY\n")
+    arch = tmp_path / "tree" / "pack.tar.xz"
+    with tarfile.open(arch, "w:xz") as tf:
+        tf.add(src, arcname="inner/b.bvh")
+    out = tmp_path / "out"
+    assert run("convert-dataset", tmp_path / "tree", out, "--workers", 1) == 0
+    assert (out / "sub" / "a.bvh").exists() and (out / "inner" / "b.bvh").exists()
+    text = capsys.readouterr().out
+    assert "converted 2 files" in text and "broken.bvh" in text
+
+
+def test_console_script_runs():
+    r = subprocess.run([sys.executable, "-m", "usdinbetween.runtime.cli", "info", "/no/such/file.bvh"], capture_output=True, text=True)
+    assert r.returncode == 2 and "/no/such/file.bvh" in r.stderr
