@@ -8,7 +8,7 @@ Reading
     The skin is the first one, or the one whose joints the chosen animation targets most.
     The joint hierarchy is restricted to the skin's joints: a joint's parent is its nearest
     ancestor node that is also a joint, and joints are reordered so parents come first
-    (depth first from the root). Skin joints with several roots get their nearest common
+    (keeping the skin's order where it already is). Skin joints with several roots get their nearest common
     ancestor node as an extra root joint (``meta["extra_root"]``). Node TRS is read
     directly; ``matrix`` nodes are decomposed. One glTF animation is one clip
     (``animation`` = name or index, default the first); its LINEAR, STEP and CUBICSPLINE
@@ -51,6 +51,7 @@ from __future__ import annotations
 import base64
 import binascii
 import copy
+import heapq
 import json
 import os
 import re
@@ -440,11 +441,14 @@ def _rig(doc: _Doc, skin_index: int) -> _Rig:
         p = joint_parent(j) if j != extra else None
         if p is not None:
             children[p].append(j)
-    order, stack = [], [roots[0]]
-    while stack:
-        j = stack.pop()
+    # Parents first, otherwise keeping the skin's order (Kahn's algorithm, lowest rank
+    # first): a skin already listed parents-first keeps its joint order exactly.
+    order, ready = [], [(rank[roots[0]], roots[0])]
+    while ready:
+        _, j = heapq.heappop(ready)
         order.append(j)
-        stack.extend(sorted(children[j], key=rank.get, reverse=True))
+        for c in children[j]:
+            heapq.heappush(ready, (rank[c], c))
     index = {j: k for k, j in enumerate(order)}
     parents = np.array([-1 if k == 0 else index[joint_parent(j)] for k, j in enumerate(order)], dtype=np.int64)
 
@@ -718,7 +722,7 @@ class _Blob:
 
 def _merge_template(doc: _Doc, out_path: Path) -> tuple[dict, _Blob]:
     """A deep copy of the template with all its buffers merged into one output buffer and
-    relative image URIs re-anchored at the output's folder."""
+    image files embedded when the output goes to another folder."""
     g = copy.deepcopy(doc.gltf)
     data = bytearray()
     base = []
@@ -730,14 +734,41 @@ def _merge_template(doc: _Doc, out_path: Path) -> tuple[dict, _Blob]:
         bv["byteOffset"] = int(bv.get("byteOffset", 0)) + base[int(bv.get("buffer", 0))]
         bv["buffer"] = 0
     g.pop("buffers", None)
+    blob = _Blob(g, bytes(data))
     src_dir, out_dir = doc.path.parent.resolve(), out_path.resolve().parent
     if src_dir != out_dir:
-        for im in g.get("images", []) or []:
+        # Relative image files would not be found (or would escape the output's folder):
+        # embed them in the output buffer.
+        for i, im in enumerate(g.get("images", []) or []):
             uri = im.get("uri")
-            if isinstance(uri, str) and not uri.startswith("data:"):
-                target = _local_uri(uri, doc.path.parent, "image", doc.path)
-                im["uri"] = urllib.parse.quote(os.path.relpath(target, out_dir).replace(os.sep, "/"))
-    return g, _Blob(g, bytes(data))
+            if not isinstance(uri, str) or uri.startswith("data:"):
+                continue
+            f = _local_uri(uri, doc.path.parent, f"image {i}", doc.path)
+            try:
+                raw = f.read_bytes()
+            except OSError as e:
+                raise InputError(f"{doc.path}: image {i} file {uri!r} cannot be read ({e.strerror})") from None
+            mime = im.get("mimeType") or _image_mime(raw, f)
+            if mime is None:
+                raise InputError(f"{doc.path}: image {i} ({uri!r}) is of unknown type and cannot be embedded; "
+                                 f"write the output next to the template")
+            del im["uri"]
+            im["bufferView"] = blob.view(raw)
+            im["mimeType"] = mime
+    return g, blob
+
+
+def _image_mime(raw: bytes, f: Path) -> str | None:
+    if raw.startswith(b"\x89PNG"):
+        return "image/png"
+    if raw.startswith(b"\xff\xd8"):
+        return "image/jpeg"
+    if raw[:4] == b"RIFF" and raw[8:12] == b"WEBP":
+        return "image/webp"
+    if raw.startswith(b"\xabKTX 20"):
+        return "image/ktx2"
+    return {".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".webp": "image/webp",
+            ".ktx2": "image/ktx2"}.get(f.suffix.lower())
 
 
 def _template_rig(doc: _Doc, clip: Clip) -> tuple[_Rig, list[int]]:

@@ -365,11 +365,12 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
         raise InputError(f"{path}: time code range [{start}, {end}] is empty")
     tcps = float(stage.GetTimeCodesPerSecond())
     T = int(np.floor(end - start + 1e-6)) + 1
+    if T > 10_000_000:
+        raise InputError(f"{path}: time code range [{start:g}, {end:g}] has {T} frames; check startTimeCode/endTimeCode")
     times = start + np.arange(T, dtype=np.float64)
 
     info = _skeleton_info(stage, skel_prim, path, start)
     off = 1 if info.synthetic_root else 0
-    J = len(info.names)
     anim_tokens = [str(t) for t in (anim.GetJointsAttr().Get() or [])]
     index = {t: i + off for i, t in enumerate(info.tokens)}
     src = np.array([i for i, t in enumerate(anim_tokens) if t in index], dtype=np.int64)
@@ -409,7 +410,7 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
         t = trans[:, src]
         if not np.isfinite(t).all():
             f, j = np.argwhere(~np.isfinite(t).all(axis=-1))[0]
-            raise InputError(f"{where}: non-finite translation at time {times[f]:g}, joint {anames[j]!r}")
+            raise InputError(f"{where}: non-finite translation at time code {times[f]:g}, joint {anames[j]!r}")
         pos[:, dst] = t
     warn = list(info.warnings)
     if scales is not None and not np.allclose(scales[np.isfinite(scales)], 1.0, atol=1e-3):
@@ -451,8 +452,9 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
                 animation_path=str(anim_prim.GetPath()), metersPerUnit=info.meters_per_unit,
                 upAxis=info.up_axis, start_time_code=start, end_time_code=end, timeCodesPerSecond=tcps,
                 joint_tokens=list(info.tokens), synthetic_root=info.synthetic_root,
+                cm_per_unit=info.meters_per_unit * 100.0,
                 root_frame=dict(rotation=info.frame_q.tolist(), translation=info.frame_t.tolist(),
-                                scale=info.frame_scale),
+                                scale=info.frame_scale / (info.meters_per_unit * 100.0)),
                 warnings=warn)
     clip = Clip(skeleton, rot, pos, fps=tcps, keys=keys, name=anim_prim.GetName(), source=path, meta=meta)
     return clip
@@ -582,7 +584,11 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
         base, k = anim_name, 1
         while anim_name in taken:  # never merge into a prim the template already has
             anim_name, k = f"{base}_{k}", k + 1
-        start = float(tstage.GetStartTimeCode()) if tstage.HasAuthoredTimeCodeRange() else 0.0
+        same_file = clip.meta.get("format") == "usd" and clip.meta.get("path") == str(Path(template).resolve())
+        if same_file and isinstance(clip.meta.get("start_time_code"), (int, float)):
+            start = float(clip.meta["start_time_code"])
+        else:
+            start = float(tstage.GetStartTimeCode()) if tstage.HasAuthoredTimeCodeRange() else 0.0
         fq, ft, fs = info.frame_q, info.frame_t, info.frame_scale
         synthetic = info.synthetic_root
         off = 1 if synthetic else 0

@@ -1,0 +1,555 @@
+"""glTF reader/writer: round trips, the Khronos validator, templates, samplers, security."""
+from __future__ import annotations
+
+import base64
+import json
+import os
+import shutil
+import struct
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from usdinbetween.interchange import quat
+from usdinbetween.interchange.clip import Clip
+from usdinbetween.interchange.errors import InputError
+from usdinbetween.interchange.gltf import read_gltf, write_gltf
+from usdinbetween.interchange.kinematics import fk
+from usdinbetween.interchange.skeleton import Skeleton
+
+TESTS = Path(__file__).resolve().parent
+ROT_TOL = 1e-5   # radians
+POS_TOL = 1e-4   # cm
+
+
+def synthetic_clip(T: int = 24, seed: int = 0) -> Clip:
+    rng = np.random.default_rng(seed)
+    names = ["Hips", "Spine", "Chest", "Head", "Left:UpLeg", "LeftLeg", "RightUpLeg", "RightLeg", "LeftArm"]
+    parents = [-1, 0, 1, 2, 0, 4, 0, 6, 2]
+    offsets = rng.normal(size=(9, 3)) * 10.0
+    offsets[0] = [0.0, 95.0, 0.0]
+    skel = Skeleton(names, parents, offsets, rest_rotations=quat.normalize(rng.normal(size=(9, 4))), name="Synth")
+    rot = quat.unroll(quat.normalize(rng.normal(size=(T, 9, 4))), axis=0)
+    pos = np.repeat(offsets[None], T, axis=0)
+    pos[:, 0] += np.cumsum(rng.normal(size=(T, 3)), axis=0) * 3.0
+    pos[:, 8] += rng.normal(size=(T, 3))
+    keys = np.zeros(T, dtype=bool)
+    keys[[0, 1, 2, T // 2, T - 2, T - 1]] = True
+    return Clip(skel, rot, pos, fps=30.0, keys=keys, name="synthetic")
+
+
+def rot_error(a, b) -> float:
+    d = np.minimum(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
+    return float((4.0 * np.arcsin(np.clip(d / 2.0, 0.0, 1.0))).max())
+
+
+def assert_same_clip(a: Clip, b: Clip, keys: bool = True):
+    assert a.skeleton.names == b.skeleton.names
+    assert np.array_equal(a.skeleton.parents, b.skeleton.parents)
+    assert a.num_frames == b.num_frames
+    assert a.fps == pytest.approx(b.fps)
+    assert rot_error(a.rotations, b.rotations) < ROT_TOL
+    assert np.abs(a.positions - b.positions).max() < POS_TOL
+    assert np.abs(a.skeleton.offsets - b.skeleton.offsets).max() < POS_TOL
+    assert rot_error(a.skeleton.rest_rotations, b.skeleton.rest_rotations) < ROT_TOL
+    if keys:
+        assert np.array_equal(a.keys, b.keys)
+
+
+def validator_report(path) -> dict:
+    """Run tests/gltf_validate.mjs; skip when node or the npm package is missing."""
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed: the Khronos glTF validator runs on Node.js")
+    if not (TESTS / "node_modules" / "gltf-validator").is_dir():
+        pytest.skip("gltf-validator is not installed: run `npm install --prefix tests`")
+    p = subprocess.run([node, str(TESTS / "gltf_validate.mjs"), str(path)], capture_output=True, text=True, timeout=120)
+    assert p.returncode in (0, 1), p.stderr
+    return json.loads(p.stdout)
+
+
+def assert_valid(path):
+    rep = validator_report(path)
+    errors = [m for m in rep["issues"]["messages"] if m["severity"] == 0]
+    assert rep["issues"]["numErrors"] == 0, errors
+
+
+def load_json(path: Path) -> dict:
+    return json.loads(path.read_text())
+
+
+def save_json(path: Path, g: dict):
+    path.write_text(json.dumps(g))
+
+
+def blob_of(g: dict) -> bytes:
+    uri = g["buffers"][0]["uri"]
+    return base64.b64decode(uri.split(",", 1)[1])
+
+
+def set_blob(g: dict, data: bytes):
+    g["buffers"] = [{"byteLength": len(data), "uri": "data:application/octet-stream;base64," + base64.b64encode(data).decode()}]
+
+
+# --- round trips -----------------------------------------------------------------
+
+@pytest.mark.parametrize("ext", [".gltf", ".glb"])
+def test_round_trip_standalone(tmp_path, ext):
+    clip = synthetic_clip()
+    out = tmp_path / f"clip{ext}"
+    write_gltf(clip, out)
+    back = read_gltf(out)
+    assert_same_clip(clip, back)
+    assert back.meta["skin"] == 0 and back.meta["animation_name"] == "inbetween"
+    if ext == ".glb":
+        raw = out.read_bytes()
+        assert raw[:4] == b"glTF" and struct.unpack_from("<I", raw, 8)[0] == len(raw)
+    assert_valid(out)
+
+
+def test_standalone_structure(tmp_path):
+    clip = synthetic_clip(T=5)
+    out = tmp_path / "s.gltf"
+    write_gltf(clip, out)
+    g = load_json(out)
+    assert len(g["skins"]) == 1 and len(g["skins"][0]["joints"]) == 9
+    prim = g["meshes"][0]["primitives"][0]
+    assert {"POSITION", "JOINTS_0", "WEIGHTS_0"} <= set(prim["attributes"])
+    anim = g["animations"][0]
+    inputs = {s["input"] for s in anim["samplers"]}
+    assert len(inputs) == 1  # one shared input accessor
+    acc = g["accessors"][inputs.pop()]
+    assert acc["min"] == [0.0] and acc["max"][0] == pytest.approx(4 / 30)
+    assert all(s["interpolation"] == "LINEAR" for s in anim["samplers"])
+    # Inverse bind matrices are column-major: translation in elements 12..14.
+    data = blob_of(g)
+    ibm_acc = g["accessors"][g["skins"][0]["inverseBindMatrices"]]
+    bv = g["bufferViews"][ibm_acc["bufferView"]]
+    ibm = np.frombuffer(data, np.float32, 16 * 9, bv["byteOffset"]).reshape(9, 16)
+    assert np.allclose(ibm[:, [3, 7, 11]], 0.0) and np.allclose(ibm[:, 15], 1.0)
+    assert anim["extras"]["usdinbetween"]["keys"] == np.nonzero(clip.keys)[0].tolist()
+
+
+def test_template_keeps_everything_and_replaces_by_name(tmp_path):
+    clip = synthetic_clip(T=8)
+    src = tmp_path / "rig.glb"
+    write_gltf(clip, src, animation_name="idle")
+    base = read_gltf(src)
+    edited = base.copy(rotations=base.rotations[::-1].copy())
+    out = tmp_path / "rig.inbetween.glb"
+    write_gltf(edited, out, template=src)
+    assert [a["name"] for a in _glb_json(out)["animations"]] == ["idle", "inbetween"]
+    assert_same_clip(edited, read_gltf(out, animation="inbetween"))
+    assert_same_clip(base, read_gltf(out, animation="idle"))
+    assert_same_clip(base, read_gltf(out, animation=0))
+    # Same name again: replaced, not duplicated; meshes and skins unchanged.
+    out2 = tmp_path / "again.gltf"
+    write_gltf(base, out2, template=out, variations=[base, edited])
+    g = load_json(out2)
+    assert [a["name"] for a in g["animations"]] == ["idle", "inbetween", "inbetween_0", "inbetween_1"]
+    assert g["meshes"] == _glb_json(src)["meshes"] and g["skins"] == _glb_json(src)["skins"]
+    assert_same_clip(edited, read_gltf(out2, animation="inbetween_1"))
+    assert_valid(out)
+    assert_valid(out2)
+
+
+def _glb_json(path: Path) -> dict:
+    raw = path.read_bytes()
+    n = struct.unpack_from("<I", raw, 12)[0]
+    return json.loads(raw[20:20 + n])
+
+
+def test_ancestors_matrix_nodes_and_image_uris(tmp_path):
+    """A rotated, scaled parent node above the root joint is folded into the root (the
+    clip is in world space) and undone on write; matrix joints are decomposed and
+    written back as TRS; an image file is embedded when the output goes elsewhere."""
+    clip = synthetic_clip(T=6)
+    plain = tmp_path / "plain.gltf"
+    write_gltf(clip, plain)
+    g = load_json(plain)
+    n = len(g["nodes"])
+    axis = np.array([1.0, 2.0, 0.5]) / np.linalg.norm([1.0, 2.0, 0.5])
+    qa = quat.from_angle_axis(0.7, axis)
+    g["nodes"].append({"name": "Armature", "children": [0], "translation": [0.1, 0.2, 0.3],
+                       "rotation": [*qa[1:], qa[0]], "scale": [0.5, 0.5, 0.5]})
+    g["scenes"][0]["nodes"] = [n, n - 1]
+    j = g["nodes"][2]  # Chest as a matrix node
+    m = np.eye(4)
+    m[:3, :3] = quat.to_matrix([j["rotation"][3], *j["rotation"][:3]])
+    m[:3, 3] = j["translation"]
+    del j["translation"], j["rotation"]
+    j["matrix"] = m.T.reshape(-1).tolist()
+    (tmp_path / "tex").mkdir()
+    (tmp_path / "tex" / "skin.png").write_bytes(tiny_png())
+    g["images"] = [{"uri": "tex/skin.png"}]
+    g["animations"] = []
+    src = tmp_path / "nested.gltf"
+    save_json(src, g)
+    # Read the rest pose through a one-key animation on the root.
+    g["animations"] = [_one_key_animation(g, 0)]
+    save_json(src, g)
+    rest = read_gltf(src)
+    _, gpos = fk(rest.skeleton.rest_rotations, rest.skeleton.offsets, rest.skeleton.parents)
+    _, local = fk(clip.skeleton.rest_rotations, clip.skeleton.offsets, clip.skeleton.parents)
+    expected = (0.5 * quat.rotate(qa, local / 100.0) + [0.1, 0.2, 0.3]) * 100.0
+    assert np.abs(gpos - expected).max() < 1e-4
+    assert rest.meta["root_frame"]["scale"] == pytest.approx(0.5)
+
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    out = out_dir / "nested.inbetween.gltf"
+    moved = rest.copy(rotations=np.repeat(clip.rotations[:1], 1, axis=0))
+    write_gltf(moved, out, template=src)
+    g2 = load_json(out)
+    assert "uri" not in g2["images"][0] and g2["images"][0]["mimeType"] == "image/png"
+    bv = g2["bufferViews"][g2["images"][0]["bufferView"]]
+    assert blob_of(g2)[bv["byteOffset"]:bv["byteOffset"] + bv["byteLength"]] == tiny_png()
+    assert "matrix" not in g2["nodes"][2] and "rotation" in g2["nodes"][2]
+    back = read_gltf(out, animation="inbetween")
+    assert_same_clip(moved, back)
+    assert_valid(out)
+    # Node-local values in the file are the file's own (not world) values.
+    anim = g2["animations"][-1]
+    ch = [c for c in anim["channels"] if c["target"] == {"node": 1, "path": "rotation"}][0]
+    acc = g2["accessors"][anim["samplers"][ch["sampler"]]["output"]]
+    bv = g2["bufferViews"][acc["bufferView"]]
+    q = np.frombuffer(blob_of(g2), np.float32, 4, bv["byteOffset"] + acc["byteOffset"])
+    assert rot_error(np.array([q[3], *q[:3]]), clip.rotations[0, 1]) < ROT_TOL
+
+
+def tiny_png() -> bytes:
+    """A valid 1x1 RGBA PNG."""
+    import zlib
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", 1, 1, 8, 6, 0, 0, 0))
+            + chunk(b"IDAT", zlib.compress(b"\x00\xff\x00\x00\xff")) + chunk(b"IEND", b""))
+
+
+def _one_key_animation(g: dict, node: int) -> dict:
+    """Append a one-key rotation animation (the node's own rest rotation) to g."""
+    data = bytearray(blob_of(g))
+    data += b"\x00" * (-len(data) % 4)
+    rot = g["nodes"][node].get("rotation", [0, 0, 0, 1])
+    off = len(data)
+    data += np.array([0.0], np.float32).tobytes() + np.array(rot, np.float32).tobytes()
+    g["bufferViews"].append({"buffer": 0, "byteOffset": off, "byteLength": 20})
+    v = len(g["bufferViews"]) - 1
+    g["accessors"] += [{"bufferView": v, "componentType": 5126, "count": 1, "type": "SCALAR", "min": [0.0], "max": [0.0]},
+                       {"bufferView": v, "byteOffset": 4, "componentType": 5126, "count": 1, "type": "VEC4"}]
+    a = len(g["accessors"])
+    set_blob(g, bytes(data))
+    return {"name": "rest", "samplers": [{"input": a - 2, "output": a - 1}],
+            "channels": [{"sampler": 0, "target": {"node": node, "path": "rotation"}}]}
+
+
+def build(tmp_path: Path, name: str, nodes, skins, channels, arrays: dict) -> Path:
+    """A hand-made glTF: ``arrays`` name -> float32 (count, n); ``channels`` are
+    (node, path, input name, output name, interpolation)."""
+    data = bytearray()
+    g = {"asset": {"version": "2.0"}, "nodes": nodes, "skins": skins, "bufferViews": [], "accessors": [],
+         "scenes": [{"nodes": [0]}], "scene": 0}
+    index = {}
+    kinds = {1: "SCALAR", 3: "VEC3", 4: "VEC4", 16: "MAT4"}
+    for key, arr in arrays.items():
+        arr = np.asarray(arr, np.float32).reshape(len(arr), -1)
+        g["bufferViews"].append({"buffer": 0, "byteOffset": len(data), "byteLength": arr.nbytes})
+        acc = {"bufferView": len(g["bufferViews"]) - 1, "componentType": 5126, "count": len(arr),
+               "type": kinds[arr.shape[1]]}
+        if arr.shape[1] == 1:
+            acc["min"], acc["max"] = [float(arr.min())], [float(arr.max())]
+        g["accessors"].append(acc)
+        index[key] = len(g["accessors"]) - 1
+        data += arr.tobytes()
+    samplers, chans = [], []
+    for node, prop, inp, outp, interp in channels:
+        samplers.append({"input": index[inp], "output": index[outp], "interpolation": interp})
+        chans.append({"sampler": len(samplers) - 1, "target": {"node": node, "path": prop}})
+    g["animations"] = [{"name": "take", "samplers": samplers, "channels": chans}]
+    set_blob(g, bytes(data))
+    p = tmp_path / name
+    save_json(p, g)
+    return p
+
+
+def test_step_cubic_and_fps_inference(tmp_path):
+    nodes = [{"name": "root", "children": [1]}, {"name": "child", "translation": [0, 1, 0]}]
+    q0 = [0, 0, 0, 1]
+    q1 = [0, 0, np.sin(0.5), np.cos(0.5)]
+    zero = [0, 0, 0]
+    arrays = {"t2": [[0.0], [0.1]],
+              "rot": [q0, q1],
+              "cubic": [zero, [0, 0, 0], zero, zero, [0, 0.3, 0], zero]}  # in-tangent, value, out-tangent
+    p = build(tmp_path, "s.gltf", nodes, [{"joints": [0, 1]}],
+              [(1, "rotation", "t2", "rot", "STEP"), (0, "translation", "t2", "cubic", "CUBICSPLINE")], arrays)
+    c = read_gltf(p)
+    assert c.fps == 30 and c.num_frames == 4
+    assert np.nonzero(c.keys)[0].tolist() == [0, 3]
+    w = np.array([q0[3], *q0[:3]]), np.array([q1[3], *q1[:3]])
+    for f, want in ((0, w[0]), (1, w[0]), (2, w[0]), (3, w[1])):
+        assert rot_error(c.rotations[f, 1], want) < ROT_TOL
+    # Zero tangents: Hermite weights h01(1/3) = 7/27, h01(2/3) = 20/27.
+    assert c.positions[:, 0, 1] == pytest.approx([0.0, 30 * 7 / 27, 30 * 20 / 27, 30.0], abs=1e-4)
+    assert c.positions[0, 1] == pytest.approx([0, 100, 0])
+
+    arrays = {"t": np.arange(6)[:, None] / 24.0, "r": np.tile(q1, (6, 1))}
+    p = build(tmp_path, "f24.gltf", nodes, [{"joints": [0, 1]}], [(1, "rotation", "t", "r", "LINEAR")], arrays)
+    c = read_gltf(p)
+    assert c.fps == 24 and c.num_frames == 6 and c.keys.all()
+    assert read_gltf(p, fps=48).num_frames == 11
+
+    arrays = {"t": np.array([[1.0], [1.1], [1 + 10 / 30]]), "r": [q0, q1, q0]}
+    p = build(tmp_path, "sparse.gltf", nodes, [{"joints": [0, 1]}], [(1, "rotation", "t", "r", "LINEAR")], arrays)
+    c = read_gltf(p)
+    assert c.fps == 30 and c.num_frames == 11 and c.meta["time_offset"] == pytest.approx(1.0)
+    assert np.nonzero(c.keys)[0].tolist() == [0, 3, 10]
+    assert rot_error(c.rotations[6, 1], quat.slerp(w[1], w[0], 3 / 7)) < 1e-5
+
+
+def test_multi_root_skin_and_skin_choice(tmp_path):
+    nodes = [{"name": "Armature", "children": [1, 2]}, {"name": "A", "children": [3]}, {"name": "B"},
+             {"name": "A2"}, {"name": "Other"}]
+    arrays = {"t": [[0.0], [0.5]], "r": [[0, 0, 0, 1], [1, 0, 0, 0]], "p": [[0, 0, 0], [0, 1, 0]]}
+    skins = [{"joints": [4]}, {"joints": [3, 1, 2]}]
+    p = build(tmp_path, "mr.gltf", nodes, skins, [(3, "rotation", "t", "r", "LINEAR"), (2, "translation", "t", "p", "LINEAR")], arrays)
+    c = read_gltf(p)
+    assert c.meta["skin"] == 1  # the skin the animation targets
+    assert c.skeleton.names == ["Armature", "A", "A2", "B"] and c.skeleton.parents.tolist() == [-1, 0, 1, 0]
+    assert c.meta["extra_root"] == 0 and c.meta["joint_nodes"] == [0, 1, 3, 2]
+    assert c.positions[-1, 3] == pytest.approx([0, 100, 0])
+    with pytest.raises(InputError, match=r"no animation named 'walk'; animations: \['take'\]"):
+        read_gltf(p, animation="walk")
+    with pytest.raises(InputError, match="no animation 3"):
+        read_gltf(p, animation=3)
+
+
+# --- bad input ---------------------------------------------------------------------
+
+@pytest.fixture
+def small_gltf(tmp_path) -> Path:
+    p = tmp_path / "small.gltf"
+    write_gltf(synthetic_clip(T=4), p)
+    return p
+
+
+@pytest.mark.parametrize("uri, match", [
+    ("http://example.com/x.bin", "remote or not a local file"),
+    ("https://example.com/x.bin", "remote or not a local file"),
+    ("file:///etc/passwd", "remote or not a local file"),
+    ("//example.com/x.bin", "remote or not a local file"),
+    ("/etc/passwd", "absolute path"),
+    ("%2Fetc%2Fpasswd", "absolute path"),
+    ("../outside.bin", "leaves the glTF's folder"),
+    ("sub/../../outside.bin", "leaves the glTF's folder"),
+    ("data:application/octet-stream;base64,@@@@", "malformed data uri"),
+    ("data:application/octet-stream,AAAA", "malformed data uri"),
+])
+def test_refuses_bad_uris(small_gltf, uri, match):
+    g = load_json(small_gltf)
+    g["buffers"][0]["uri"] = uri
+    save_json(small_gltf, g)
+    with pytest.raises(InputError, match=match):
+        read_gltf(small_gltf)
+
+
+def test_refuses_remote_image_and_reads_local_buffer(small_gltf):
+    g = load_json(small_gltf)
+    (small_gltf.parent / "data.bin").write_bytes(blob_of(g))
+    g["buffers"][0]["uri"] = "data.bin"
+    save_json(small_gltf, g)
+    assert read_gltf(small_gltf).num_frames == 4
+    g["images"] = [{"uri": "https://example.com/tex.png"}]
+    save_json(small_gltf, g)
+    with pytest.raises(InputError, match="image 0 uri 'https://example.com/tex.png' is remote"):
+        read_gltf(small_gltf)
+
+
+def test_accessor_and_view_past_buffer(small_gltf):
+    g = load_json(small_gltf)
+    anim = g["animations"][0]
+    acc = g["accessors"][anim["samplers"][0]["output"]]
+    acc["count"] += 1000
+    save_json(small_gltf, g)
+    with pytest.raises(InputError, match="reads past the end of its bufferView"):
+        read_gltf(small_gltf)
+    g = load_json(small_gltf)
+    acc = g["accessors"][anim["samplers"][0]["output"]]
+    acc["count"] -= 1000
+    g["bufferViews"][acc["bufferView"]]["byteLength"] += 10 ** 6
+    save_json(small_gltf, g)
+    with pytest.raises(InputError, match="reads past the end of buffer 0"):
+        read_gltf(small_gltf)
+    g = load_json(small_gltf)
+    g["buffers"][0]["byteLength"] += 4
+    save_json(small_gltf, g)
+    with pytest.raises(InputError, match="byteLength says"):
+        read_gltf(small_gltf)
+
+
+@pytest.mark.parametrize("what", ["rotation", "time"])
+def test_nan_keys(small_gltf, what):
+    g = load_json(small_gltf)
+    data = bytearray(blob_of(g))
+    anim = g["animations"][0]
+    s = [s for s, c in zip(anim["samplers"], anim["channels"]) if c["target"]["path"] == "rotation"][0]
+    acc = g["accessors"][s["output" if what == "rotation" else "input"]]
+    off = g["bufferViews"][acc["bufferView"]]["byteOffset"] + acc.get("byteOffset", 0) + 4
+    data[off:off + 4] = np.array([np.nan], np.float32).tobytes()
+    set_blob(g, bytes(data))
+    save_json(small_gltf, g)
+    with pytest.raises(InputError, match="non-finite"):
+        read_gltf(small_gltf)
+
+
+def test_not_what_the_extension_says(tmp_path, small_gltf):
+    fake = tmp_path / "fake.glb"
+    fake.write_bytes(small_gltf.read_bytes())
+    with pytest.raises(InputError, match=r"not a binary glTF \(.glb\) file.*JSON"):
+        read_gltf(fake)
+    usda = tmp_path / "fake.gltf"
+    usda.write_text("#usda 1.0\n")
+    with pytest.raises(InputError, match="not glTF JSON.*text USD"):
+        read_gltf(usda)
+    glb = tmp_path / "clip.glb"
+    write_gltf(synthetic_clip(T=3), glb)
+    named = tmp_path / "glb.gltf"
+    named.write_bytes(glb.read_bytes())
+    with pytest.raises(InputError, match="rename it to .glb"):
+        read_gltf(named)
+    trunc = tmp_path / "trunc.glb"
+    trunc.write_bytes(glb.read_bytes()[:-100])
+    with pytest.raises(InputError, match="truncated"):
+        read_gltf(trunc)
+
+
+def test_no_skin_or_no_animation(small_gltf):
+    g = load_json(small_gltf)
+    g.pop("skins")
+    g["nodes"][-1].pop("skin")
+    save_json(small_gltf, g)
+    with pytest.raises(InputError, match="has no skin"):
+        read_gltf(small_gltf)
+    g = load_json(small_gltf)
+    g.pop("animations")
+    save_json(small_gltf, g)
+    with pytest.raises(InputError, match="has no animations"):
+        read_gltf(small_gltf)
+
+
+def test_output_is_never_the_input(small_gltf):
+    clip = read_gltf(small_gltf)
+    before = small_gltf.read_bytes()
+    with pytest.raises(InputError, match="output path is the input"):
+        write_gltf(clip, small_gltf, template=small_gltf)
+    with pytest.raises(InputError, match="output path is the input"):
+        write_gltf(clip, small_gltf)
+    assert small_gltf.read_bytes() == before
+
+
+def test_failed_write_leaves_previous_file(tmp_path, monkeypatch):
+    clip = synthetic_clip(T=5)
+    out = tmp_path / "keep.glb"
+    write_gltf(clip, out)
+    before = out.read_bytes()
+    bad = clip.copy()
+    bad.rotations[2, 1] = np.nan
+    with pytest.raises(InputError, match="non-finite rotation at frame 2"):
+        write_gltf(bad, out)
+    import usdinbetween.interchange.gltf as gltf_mod
+    real = gltf_mod.atomic_open
+
+    class Boom(Exception):
+        pass
+
+    def failing(path, mode="w", **kw):
+        import contextlib
+
+        @contextlib.contextmanager
+        def cm():
+            with real(path, mode, **kw) as f:
+                f.write(b"partial")
+                raise Boom("disk full")
+                yield f
+        return cm()
+    monkeypatch.setattr(gltf_mod, "atomic_open", failing)
+    with pytest.raises(Boom):
+        write_gltf(clip, out)
+    assert out.read_bytes() == before
+    assert sorted(os.listdir(tmp_path)) == ["keep.glb"]
+
+
+# --- a published asset -------------------------------------------------------------
+
+# Khronos SimpleSkin (CC0, hand-written by javagl; KhronosGroup/glTF-Sample-Assets
+# Models/SimpleSkin, embedded-buffer variant): 2 joints, one LINEAR rotation channel
+# on node 2, 12 keys every 0.5 s swinging +-90 degrees about Z.
+_SIMPLE_SKIN_BUFFERS = [
+    ("AAABAAMAAAADAAIAAgADAAUAAgAFAAQABAAFAAcABAAHAAYABgAHAAkABgAJAAgAAAAAvwAAAAAAAAAAAAAAPwAAAAAAAAAAAAAAvwAAAD8A"
+     "AAAAAAAAPwAAAD8AAAAAAAAAvwAAgD8AAAAAAAAAPwAAgD8AAAAAAAAAvwAAwD8AAAAAAAAAPwAAwD8AAAAAAAAAvwAAAEAAAAAAAAAAPwAA"
+     "AEAAAAAA", 168),
+    ("AAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAEAAAAAAAAAAAAAAAAAAAABAAAAAAAAAAAAAAAAAAAAAQAAAAAAAAAAAAAAAAAA"
+     "AAEAAAAAAAAAAAAAAAAAAAABAAAAAAAAAAAAAAAAAAAAAQAAAAAAAAAAAAAAAAAAAAEAAAAAAAAAAAAAAAAAAAABAAAAAAAAAAAAAAAAAAAA"
+     "gD8AAAAAAAAAAAAAAAAAAIA/AAAAAAAAAAAAAAAAAABAPwAAgD4AAAAAAAAAAAAAQD8AAIA+AAAAAAAAAAAAAAA/AAAAPwAAAAAAAAAAAAAA"
+     "PwAAAD8AAAAAAAAAAAAAgD4AAEA/AAAAAAAAAAAAAIA+AABAPwAAAAAAAAAAAAAAAAAAgD8AAAAAAAAAAAAAAAAAAIA/AAAAAAAAAAA=", 320),
+    ("AACAPwAAAAAAAAAAAAAAAAAAAAAAAIA/AAAAAAAAAAAAAAAAAAAAAAAAgD8AAAAAAAAAAAAAAAAAAAAAAACAPwAAgD8AAAAAAAAAAAAAAAAA"
+     "AAAAAACAPwAAAAAAAAAAAAAAAAAAAAAAAIA/AAAAAAAAAAAAAIC/AAAAAAAAgD8=", 128),
+    ("AAAAAAAAAD8AAIA/AADAPwAAAEAAACBAAABAQAAAYEAAAIBAAACQQAAAoEAAALBAAAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAkxjEPkSLbD8A"
+     "AAAAAAAAAPT9ND/0/TQ/AAAAAAAAAAD0/TQ/9P00PwAAAAAAAAAAkxjEPkSLbD8AAAAAAAAAAAAAAAAAAIA/AAAAAAAAAAAAAAAAAACAPwAA"
+     "AAAAAAAAkxjEvkSLbD8AAAAAAAAAAPT9NL/0/TQ/AAAAAAAAAAD0/TS/9P00PwAAAAAAAAAAkxjEvkSLbD8AAAAAAAAAAAAAAAAAAIA/", 240),
+]
+
+
+def simple_skin(path: Path) -> Path:
+    g = {
+        "scene": 0, "scenes": [{"nodes": [0, 1]}],
+        "nodes": [{"skin": 0, "mesh": 0}, {"children": [2]},
+                  {"translation": [0.0, 1.0, 0.0], "rotation": [0.0, 0.0, 0.0, 1.0]}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 1, "JOINTS_0": 2, "WEIGHTS_0": 3}, "indices": 0}]}],
+        "skins": [{"inverseBindMatrices": 4, "joints": [1, 2]}],
+        "animations": [{"channels": [{"sampler": 0, "target": {"node": 2, "path": "rotation"}}],
+                        "samplers": [{"input": 5, "interpolation": "LINEAR", "output": 6}]}],
+        "buffers": [{"uri": "data:application/gltf-buffer;base64," + b, "byteLength": n} for b, n in _SIMPLE_SKIN_BUFFERS],
+        "bufferViews": [{"buffer": 0, "byteLength": 48, "target": 34963},
+                        {"buffer": 0, "byteOffset": 48, "byteLength": 120, "target": 34962},
+                        {"buffer": 1, "byteLength": 320, "byteStride": 16},
+                        {"buffer": 2, "byteLength": 128}, {"buffer": 3, "byteLength": 240}],
+        "accessors": [{"bufferView": 0, "componentType": 5123, "count": 24, "type": "SCALAR"},
+                      {"bufferView": 1, "componentType": 5126, "count": 10, "type": "VEC3",
+                       "max": [0.5, 2.0, 0.0], "min": [-0.5, 0.0, 0.0]},
+                      {"bufferView": 2, "componentType": 5123, "count": 10, "type": "VEC4"},
+                      {"bufferView": 2, "byteOffset": 160, "componentType": 5126, "count": 10, "type": "VEC4"},
+                      {"bufferView": 3, "componentType": 5126, "count": 2, "type": "MAT4"},
+                      {"bufferView": 4, "componentType": 5126, "count": 12, "type": "SCALAR", "max": [5.5], "min": [0.0]},
+                      {"bufferView": 4, "byteOffset": 48, "componentType": 5126, "count": 12, "type": "VEC4",
+                       "max": [0.0, 0.0, 0.707, 1.0], "min": [0.0, 0.0, -0.707, 0.707]}],
+        "asset": {"version": "2.0"},
+    }
+    save_json(path, g)
+    return path
+
+
+def test_khronos_simple_skin(tmp_path):
+    src = simple_skin(tmp_path / "SimpleSkin.gltf")
+    c = read_gltf(src)
+    assert c.skeleton.names == ["node_1", "node_2"] and c.skeleton.parents.tolist() == [-1, 0]
+    assert c.fps == 30 and c.num_frames == 166  # keys every 0.5 s up to 5.5 s
+    assert np.nonzero(c.keys)[0].tolist() == list(range(0, 166, 15))
+    assert c.skeleton.offsets[1] == pytest.approx([0.0, 100.0, 0.0])
+    # Published key values: +90 degrees about Z at t = 1.0 s and 1.5 s, -90 at 4.0 s and 4.5 s.
+    z90 = quat.from_angle_axis(np.pi / 2, [0.0, 0.0, 1.0])
+    assert rot_error(c.rotations[30, 1], z90) < 1e-3 and rot_error(c.rotations[45, 1], z90) < 1e-3
+    assert rot_error(c.rotations[120, 1], quat.inv(z90)) < 1e-3 and rot_error(c.rotations[135, 1], quat.inv(z90)) < 1e-3
+    assert rot_error(c.rotations[:, 0], quat.identity((166,))) < 1e-9
+    # Written back onto the asset: its mesh and skin are kept and it still validates.
+    for ext in (".gltf", ".glb"):
+        out = tmp_path / f"SimpleSkin.inbetween{ext}"
+        write_gltf(c, out, template=src)
+        back = read_gltf(out, animation="inbetween")
+        assert_same_clip(c, back)
+        g = load_json(out) if ext == ".gltf" else _glb_json(out)
+        assert len(g["animations"]) == 2 and len(g["buffers"]) == 1 and g["skins"][0]["joints"] == [1, 2]
+    for p in (src, tmp_path / "SimpleSkin.inbetween.gltf", tmp_path / "SimpleSkin.inbetween.glb"):
+        assert_valid(p)  # last: skips when the validator is not installed
