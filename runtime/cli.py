@@ -31,6 +31,197 @@ def _write(clip, path, **kw):
     formats.write_clip(clip, path, **kw)
 
 
+def parse_keys(spec: str, n_frames: int, where: str):
+    """``--keys``: a stride (``30``: every 30th frame and the last) or a list of frames and
+    ranges (``0-9,40,70``)."""
+    import numpy as np
+    from usdinbetween.interchange.errors import InputError
+    keys = np.zeros(n_frames, dtype=bool)
+    spec = spec.strip()
+    try:
+        if spec.isdigit():
+            stride = int(spec)
+            if stride < 1:
+                raise ValueError
+            keys[::stride] = True
+            keys[-1] = True
+            return keys
+        for part in spec.split(","):
+            a, _, b = part.partition("-")
+            lo, hi = int(a), int(b) if b else int(a)
+            if lo > hi:
+                raise InputError(f"{where}: --keys range {part!r} is out of order")
+            if lo < 0 or hi >= n_frames:
+                raise InputError(f"{where}: --keys frame {part!r} is outside the clip's {n_frames} frames")
+            keys[lo:hi + 1] = True
+    except ValueError:
+        raise InputError(f"{where}: --keys {spec!r} is neither a stride nor a list like 0-9,40,70") from None
+    return keys
+
+
+def _default_out(path, suffix=".inbetween"):
+    p = Path(path)
+    return p.with_name(p.stem + suffix + p.suffix)
+
+
+def _to_lafan(clip, rig_map, where):
+    from usdinbetween.interchange.rigmap import RigMap
+    from usdinbetween.interchange.skeleton import lafan1
+    if clip.skeleton.same_topology(lafan1()):
+        return clip, None
+    first_key = int(clip.keys.nonzero()[0][0]) if clip.keys.any() else 0
+    rm = RigMap.build(clip.skeleton, rig_map, calibration_pose=clip.rotations[first_key], source_name=where)
+    return rm.to_lafan1(clip), rm
+
+
+def _back(filled, rm, original):
+    """The filled LaFAN1 clip on the original rig: key frames are copied from the input
+    unchanged; joints the rig map does not drive (fingers, twist bones, ...) are slerped
+    between the surrounding keys instead of holding their reference pose."""
+    import numpy as np
+    from usdinbetween.interchange import quat
+    if rm is None:
+        out = filled.copy()
+    else:
+        out = rm.from_lafan1(filled, like=original)
+        out.meta = {**original.meta, **filled.meta}
+        out.name, out.source = original.name, original.source
+        mapped = {j for j in rm.mapping.values() if j is not None} | {rm.mapping["Hips"]}
+        extra = [j for j in range(len(original.skeleton)) if j not in mapped]
+        kidx = np.flatnonzero(original.keys)
+        if extra and len(kidx) > 1:
+            for a, b in zip(kidx[:-1], kidx[1:]):
+                if b - a > 1:
+                    t = (np.arange(a + 1, b) - a) / (b - a)
+                    out.rotations[a + 1:b][:, extra] = quat.slerp(original.rotations[a, extra][None], original.rotations[b, extra][None],
+                                                                  t[:, None])
+    k = original.keys
+    out.rotations[k] = original.rotations[k]
+    out.positions[k] = original.positions[k]
+    out.keys = k.copy()
+    return out
+
+
+def _read_input(a):
+    opts = {}
+    if getattr(a, "skeleton", None):
+        opts["skeleton_path"] = a.skeleton
+    if getattr(a, "animation", None):
+        opts["animation"] = a.animation
+    return _read(a.file, **opts)
+
+
+def cmd_fill(a) -> int:
+    from usdinbetween.interchange.errors import InputError
+    from usdinbetween.interchange.fileio import check_not_input
+    from usdinbetween.runtime.inbetween import Inbetweener, gaps_of
+    t0 = time.time()
+    out_path = Path(a.output) if a.output else _default_out(a.file)
+    check_not_input(out_path, a.file)
+    clip = _read_input(a)
+    if a.keys:
+        clip.keys = parse_keys(a.keys, clip.num_frames, a.file)
+    gaps = gaps_of(clip.keys)
+    if not gaps:
+        print(f"{a.file}: every frame is a key; nothing to fill" + (" (BVH: choose keys with --keys)" if a.file.lower().endswith(".bvh") else ""))
+        return 0
+    lafan, rm = _to_lafan(clip, a.rig_map, a.file)
+    ib = Inbetweener(a.model)
+    variations = max(int(a.variations or 1), 1)
+    results = []
+    for k in range(variations):
+        seed = None if a.seed is None and variations == 1 else (a.seed or 0) + k
+        sigma = a.sigma if (a.sigma or variations == 1) else 0.5
+        filled, report = ib.fill(lafan, sigma=sigma, seed=seed, blend=not a.no_blend, foot_ik=not a.no_foot_ik)
+        results.append((_back(filled, rm, clip), report))
+    template = a.file if Path(a.file).suffix.lower() in (".usda", ".usdc", ".usd", ".usdz", ".gltf", ".glb") else None
+    if template and Path(template).suffix.lower()[:4] != out_path.suffix.lower()[:4] and not (
+            {Path(template).suffix.lower(), out_path.suffix.lower()} <= {".gltf", ".glb"}):
+        template = None  # another format family: write a standalone file
+    kw = {"template": template} if template else {}
+    if variations > 1:
+        kw["variations"] = [c for c, _ in results]
+    _write(results[0][0], out_path, **kw)
+    rep = results[0][1]
+    generated = sum(g.frames for g in rep.gaps)
+    print(f"{a.file} -> {out_path}")
+    print(f"  rig: {rm.preset if rm else 'LaFAN1'}; model: {Path(str(rep.model)).name}; sigma {rep.sigma:g}"
+          + (f"; {variations} variations" if variations > 1 else ""))
+    print(f"  {'gap':>11} {'frames':>6} {'context':>7} {'junction cm':>11} {'(unblended)':>11} {'typical cm/frame':>16}")
+    for g in rep.gaps:
+        print(f"  {g.start:>5}-{g.key - 1:<5} {g.frames:>6} {g.context:>7} {g.junction_pos_cm:>11.2f} {g.junction_pos_cm_unblended:>11.2f} {g.typical_pos_cm:>16.2f}")
+    print(f"  gaps filled: {len(rep.gaps)}, frames generated: {generated * variations}, time: {time.time() - t0:.2f} s")
+    return 0
+
+
+def cmd_transition(a) -> int:
+    import numpy as np
+    from usdinbetween.interchange import quat
+    from usdinbetween.interchange.clip import Clip
+    from usdinbetween.interchange.errors import InputError
+    from usdinbetween.interchange.fileio import check_not_input
+    from usdinbetween.runtime.inbetween import Inbetweener
+    t0 = time.time()
+    if a.frames < 1:
+        raise InputError(f"--frames must be at least 1 (got {a.frames})")
+    pa, pb = Path(a.clip_a), Path(a.clip_b)
+    out_path = Path(a.output) if a.output else pa.with_name(f"{pa.stem}_to_{pb.stem}{pa.suffix}")
+    check_not_input(out_path, pa, pb)
+    A, B = _read(pa), _read(pb)
+    if A.skeleton.names != B.skeleton.names:
+        raise InputError(f"{pb}: its skeleton differs from {pa}'s; both clips must be on the same rig")
+    if abs(A.fps - B.fps) > 1e-6:
+        raise InputError(f"{pb}: {B.fps:g} fps, but {pa} is {A.fps:g} fps")
+    la, rm = _to_lafan(A, a.rig_map, str(pa))
+    lb = rm.to_lafan1(B) if rm else B
+    if not a.no_align:
+        lb = _align_start(la, lb, a.frames)
+    n = a.frames
+    sk = la.skeleton
+    rot = np.concatenate([la.rotations, np.repeat(la.rotations[-1:], n, 0), lb.rotations])
+    pos = np.concatenate([la.positions, np.repeat(la.positions[-1:], n, 0), lb.positions])
+    keys = np.concatenate([np.ones(len(la), bool), np.zeros(n, bool), np.ones(len(lb), bool)])
+    joined = Clip(sk, quat.unroll(rot), pos, fps=la.fps, keys=keys, name=f"{pa.stem}_to_{pb.stem}", source=str(pa))
+    filled, rep = Inbetweener(a.model).fill(joined, sigma=a.sigma, seed=a.seed, blend=not a.no_blend, foot_ik=not a.no_foot_ik)
+    original = joined if rm is None else Clip(A.skeleton, np.concatenate([A.rotations, np.repeat(A.rotations[-1:], n, 0), B.rotations]),
+                                              np.concatenate([A.positions, np.repeat(A.positions[-1:], n, 0), B.positions]),
+                                              fps=A.fps, keys=keys, name=joined.name, source=str(pa), meta=A.meta)
+    out = _back(filled, rm, original)
+    if rm is not None and not a.no_align:
+        # B's frames were moved to continue A: carry the moved root back as well
+        moved = rm.from_lafan1(lb, like=B)
+        out.rotations[len(A) + n:] = moved.rotations
+        out.positions[len(A) + n:] = moved.positions
+    if a.only_transition:
+        out = out.slice(len(A) - 1, len(A) + n + 1)
+    _write(out, out_path)
+    print(f"{pa} + {n} frames + {pb} -> {out_path} ({out.num_frames} frames, {time.time() - t0:.2f} s)")
+    return 0
+
+
+def _align_start(la, lb, n):
+    """Move clip B (on LaFAN1) so it starts where A, continuing at A's last speed for
+    ``n + 1`` frames, would be, turned to A's last heading."""
+    import numpy as np
+    from usdinbetween.interchange import quat
+    from usdinbetween.runtime.canonical import facing_yaw
+    ya, yb = facing_yaw(la.rotations[-1, 0]), facing_yaw(lb.rotations[0, 0])
+    turn = quat.mul(ya, quat.inv(yb))
+    vel = la.positions[-1, 0] - la.positions[-2, 0] if len(la) > 1 else np.zeros(3)
+    start = la.positions[-1, 0] + vel * (n + 1)
+    rel = lb.positions[:, 0] - lb.positions[0, 0]
+    out = lb.copy()
+    out.positions[:, 0] = quat.rotate(turn, rel) + start
+    out.positions[:, 0, 1] = lb.positions[:, 0, 1]
+    out.rotations[:, 0] = quat.mul(turn, lb.rotations[:, 0])
+    return out
+
+
+def cmd_preview(a) -> int:
+    from usdinbetween.runtime.preview import cmd_preview as run_preview
+    return run_preview(a) or 0
+
+
 def cmd_convert(a) -> int:
     from usdinbetween.interchange.convert import to_rig
     from usdinbetween.interchange.fileio import check_not_input
@@ -73,9 +264,41 @@ def cmd_info(a) -> int:
     return 0
 
 
+def _model_options(p):
+    p.add_argument("--model", default=None, help="ONNX model (default: the shipped model)")
+    p.add_argument("--rig-map", default=None, help="preset name or JSON map (default: chosen by joint names)")
+    p.add_argument("--sigma", type=float, default=0.0, help="target noise for variety (paper: 0.5; 0 = deterministic)")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--no-blend", action="store_true", help="do not spread the residual at each key over the last frames")
+    p.add_argument("--no-foot-ik", action="store_true", help="do not lock feet during predicted contacts")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="usdinbetween", description="Learned motion in-betweening for UsdSkel, glTF and BVH.")
     sub = p.add_subparsers(dest="command")
+    f = sub.add_parser("fill", help="fill every gap between keys (the default command: usdinbetween FILE)")
+    f.add_argument("file")
+    f.add_argument("-o", "--output", default=None, help="output file (default: <stem>.inbetween.<ext> beside the input)")
+    _model_options(f)
+    f.add_argument("--variations", type=int, default=1, help="write K alternatives (USD variant set / glTF animations)")
+    f.add_argument("--keys", default=None, help="BVH: key frames, a stride (30) or a list (0-9,40,70)")
+    f.add_argument("--skeleton", default=None, help="USD: the Skeleton prim path when the stage has several")
+    f.add_argument("--animation", default=None, help="glTF: the animation (name or index)")
+    f.set_defaults(func=cmd_fill)
+    t = sub.add_parser("transition", help="a transition from the end of clip A to the start of clip B")
+    t.add_argument("clip_a")
+    t.add_argument("clip_b")
+    t.add_argument("--frames", type=int, required=True)
+    t.add_argument("-o", "--output", default=None)
+    t.add_argument("--only-transition", action="store_true", help="write the last frame of A, the transition and the first of B only")
+    t.add_argument("--no-align", action="store_true", help="keep B where it is instead of continuing from A")
+    _model_options(t)
+    t.set_defaults(func=cmd_transition)
+    v = sub.add_parser("preview", help="draw the skeleton at sampled frames, keys highlighted")
+    v.add_argument("file")
+    v.add_argument("-o", "--output", required=True, help="out.png or out.gif")
+    v.add_argument("--frames", type=int, default=None, help="number of frames drawn")
+    v.set_defaults(func=cmd_preview)
     c = sub.add_parser("convert", help="carry a clip onto LaFAN1 (or another rig) and write it")
     c.add_argument("input")
     c.add_argument("output")
