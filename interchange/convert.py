@@ -14,17 +14,20 @@ from .progress import Progress
 from .rigmap import RigMap
 
 
-def to_rig(clip: Clip, rig: str | None) -> tuple[Clip, RigMap | None]:
+def to_rig(clip: Clip, rig: str | None, fps: float | None = None) -> tuple[Clip, RigMap | None]:
     """Carry a clip onto LaFAN1 (``rig`` None or "lafan1"): the rig map is chosen from
-    the clip's joint names. When the clip already is on LaFAN1 and ``rig`` names another
-    preset or JSON map, the clip is carried from LaFAN1 onto that rig instead."""
-    from .skeleton import lafan1
+    the clip's joint names, and the clip is resampled to ``fps`` (LaFAN1: 30) when given.
+    A clip already on LaFAN1 with ``rig`` naming another preset is refused: carrying it
+    onto a rig needs that rig's skeleton."""
+    from .resample import resample
+    from .skeleton import LAFAN1_FPS, lafan1
     on_lafan = clip.skeleton.same_topology(lafan1())
     if rig in (None, "lafan1", "auto"):
+        fps = LAFAN1_FPS if fps is None else fps
         if on_lafan:
-            return clip, None
+            return resample(clip, fps), None
         rm = RigMap.build(clip.skeleton, None, calibration_pose=clip.rotations[0], source_name=clip.source)
-        return rm.to_lafan1(clip), rm
+        return resample(rm.to_lafan1(clip), fps), rm
     if on_lafan:
         raise UsdInbetweenError(f"{clip.source}: carrying a LaFAN1 clip onto rig {rig!r} needs that rig's skeleton; "
                                 "pass a file on that rig as the template")
