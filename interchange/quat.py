@@ -97,8 +97,7 @@ def to_scaled_angle_axis(q: np.ndarray) -> np.ndarray:
 
 def between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Shortest rotation taking direction ``a`` onto direction ``b``."""
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
+    a, b = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
     a = a / np.maximum(np.linalg.norm(a, axis=-1, keepdims=True), _EPS)
     b = b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), _EPS)
     c = np.cross(a, b)

@@ -72,3 +72,9 @@ def test_unroll_keeps_hemisphere():
     u = quat.unroll(flipped)
     assert (np.sum(u[1:] * u[:-1], axis=-1) >= 0).all()
     assert np.allclose(np.abs(quat.dot(u, q)), 1)
+
+
+def test_between_broadcasts_with_an_opposite_row():
+    b = np.array([[0.0, 0, 1], [-1.0, 0, 0], [0, 1.0, 0]])
+    q = quat.between([1.0, 0, 0], b)
+    assert np.allclose(quat.rotate(q, [1.0, 0, 0]), b)

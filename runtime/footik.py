@@ -1,0 +1,245 @@
+"""Foot locking from the predicted contacts, with an analytic two-bone leg IK.
+
+The generator predicts contact probabilities for [LeftFoot, LeftToe, RightFoot, RightToe]
+with every frame. Where a foot is in contact (probability > 0.5) it should not move; a
+learned transition usually lets it drift a little ("foot sliding"). :func:`lock_feet`:
+
+- for each run of contact frames of a foot joint, the joint is locked at its position on
+  the first frame of the run (the anchor);
+- the leg (UpLeg - Leg - Foot) is solved with the analytic two-bone IK of Daniel Holden's
+  "Simple Two Joint IK", which keeps the knee in its plane: the knee only bends or
+  straightens in the plane of hip, knee and foot, and the whole leg then swings the foot
+  onto the target. The foot keeps its global orientation;
+- a toe in contact is locked too, by turning the foot about its own joint so the toe lands
+  on its anchor (with the foot itself free, e.g. the heel lifting, the leg follows the toe);
+- the lock fades in and out over ``blend`` frames around each run, and towards frames that
+  may not be edited (authored keys), so nothing pops.
+
+:func:`foot_sliding` measures the sliding (cm per contact frame) before and after.
+All numpy, vectorised over frames; never imports torch.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from usdinbetween.interchange import quat
+
+# (UpLeg, Leg, Foot, Toe) joints and (foot, toe) contact channels of each leg
+LEGS = (((1, 2, 3, 4), (0, 1)), ((5, 6, 7, 8), (2, 3)))
+CONTACT_JOINTS = (3, 4, 7, 8)
+THRESHOLD = 0.5
+
+
+def quat_matrices(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of unit quaternions (..., 4), w first."""
+    q = np.asarray(q, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    m[..., 0, 1] = 2 * (x * y - w * z)
+    m[..., 0, 2] = 2 * (x * z + w * y)
+    m[..., 1, 0] = 2 * (x * y + w * z)
+    m[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    m[..., 1, 2] = 2 * (y * z - w * x)
+    m[..., 2, 0] = 2 * (x * z - w * y)
+    m[..., 2, 1] = 2 * (y * z + w * x)
+    m[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return m
+
+
+def global_positions(rot, lpos, parents) -> np.ndarray:
+    """Global joint positions (..., J, 3) from local rotations (..., J, 4) and local
+    translations (..., J, 3): the positions of ``interchange.kinematics.fk``, computed with
+    rotation matrices (several times faster on the short clips the runtime handles)."""
+    rot = np.asarray(rot, dtype=np.float64)
+    lpos = np.asarray(lpos, dtype=np.float64)
+    shape = np.broadcast_shapes(rot.shape[:-1], lpos.shape[:-1])
+    lm = quat_matrices(rot)
+    lpos = np.broadcast_to(lpos, shape + (3,))
+    gm = np.empty(shape + (3, 3))
+    gp = np.empty(shape + (3,))
+    gm[..., 0, :, :] = lm[..., 0, :, :]
+    gp[..., 0, :] = lpos[..., 0, :]
+    for j in range(1, len(parents)):
+        p = parents[j]
+        gp[..., j, :] = np.matmul(gm[..., p, :, :], lpos[..., j, :, None])[..., 0] + gp[..., p, :]
+        gm[..., j, :, :] = np.matmul(gm[..., p, :, :], lm[..., j, :, :])
+    return gp
+
+
+def global_rotation(rot, parents, j: int) -> np.ndarray:
+    """Global rotation (..., 4) of joint ``j``: the product of the local rotations along its
+    chain from the root."""
+    chain = []
+    while j >= 0:
+        chain.append(j)
+        j = int(parents[j])
+    g = np.asarray(rot[..., chain[-1], :], dtype=np.float64)
+    for k in reversed(chain[:-1]):
+        g = quat.mul(g, rot[..., k, :])
+    return g
+
+
+def _lpos(root, offsets, T):
+    offsets = np.asarray(offsets, dtype=np.float64)
+    lpos = (offsets if offsets.ndim == 3 else np.broadcast_to(offsets, (T,) + offsets.shape)).copy()
+    lpos[:, 0] = root
+    return lpos
+
+
+def foot_sliding(gpos, contacts, threshold: float = THRESHOLD, frames=None) -> float:
+    """Mean horizontal (XZ) displacement in cm, from the previous frame, of the contact
+    joints [LeftFoot, LeftToe, RightFoot, RightToe] over the frames where each is in
+    contact (``contacts`` (T, 4) probabilities or labels, > ``threshold``). ``frames``: an
+    optional (T,) mask of the frames to count. 0.0 when no frame is in contact."""
+    gpos = np.asarray(gpos, dtype=np.float64)
+    c = np.asarray(contacts, dtype=np.float64) > threshold
+    p = gpos[:, list(CONTACT_JOINTS)][..., [0, 2]]
+    d = np.linalg.norm(p[1:] - p[:-1], axis=-1)          # (T-1, 4): frame t vs t-1
+    m = c[1:]
+    if frames is not None:
+        m = m & np.asarray(frames, dtype=bool)[1:, None]
+    return float(d[m].mean()) if m.any() else 0.0
+
+
+def _runs(mask):
+    """(start, stop) of the runs of True."""
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    e = np.flatnonzero(m[1:] != m[:-1])
+    return list(zip(e[::2], e[1::2]))
+
+
+def _weights_and_anchors(mask, pos, editable, blend: int):
+    """Per-frame lock weight (T,) and anchor position (T, 3) of one joint: 1 inside
+    contact runs, fading to 0 over ``blend`` frames outside them and towards frames that
+    may not be edited; the anchor of a frame is the position at the start of its (nearest)
+    run. A frame that may not be edited inside a run ends the lock before it and starts a
+    new one at its own position."""
+    T = len(mask)
+    w = np.zeros(T)
+    anchor = np.array(pos, dtype=np.float64, copy=True)
+    best = np.full(T, np.inf)
+    idx = np.arange(T)
+    runs = _runs(mask)
+    if editable is not None:   # a fixed frame (a key) inside a run starts a new lock at its own position
+        fixed = set(np.flatnonzero(~np.asarray(editable, dtype=bool)).tolist())
+        split = []
+        for a, b in runs:
+            cuts = [a] + [k for k in range(a + 1, b) if k in fixed] + [b]
+            split += list(zip(cuts[:-1], cuts[1:]))
+        runs = split
+    for a, b in runs:
+        d = np.where(idx < a, a - idx, np.where(idx >= b, idx - (b - 1), 0))
+        wr = np.clip(1.0 - d / (blend + 1.0), 0.0, 1.0)
+        closer = (d < best) & (wr > 0)
+        anchor[closer] = pos[a]
+        best = np.where(closer, d, best)
+        w = np.maximum(w, wr)
+    if editable is not None:
+        ed = np.asarray(editable, dtype=bool)
+        fixed = np.flatnonzero(~ed)
+        if len(fixed):
+            dk = np.min(np.abs(idx[:, None] - fixed[None, :]), axis=1)
+            w = np.minimum(w, np.clip(dk / (blend + 1.0), 0.0, 1.0))
+        w = np.where(ed, w, 0.0)
+    return w, anchor
+
+
+def _unit(v, fallback):
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.where(n > 1e-8, v / np.maximum(n, 1e-12), fallback)
+
+
+def _angle(u, v):
+    return np.arccos(np.clip(np.sum(u * v, axis=-1), -1.0, 1.0))
+
+
+def two_bone_ik(a, b, c, t, a_gr, b_gr, a_lr, b_lr, eps: float = 1e-3):
+    """Analytic two-joint IK (D. Holden, "Simple Two Joint IK"). ``a``, ``b``, ``c`` the
+    global positions (..., 3) of the root, middle and end joints (hip, knee, foot), ``t``
+    the target of ``c``; ``a_gr``/``b_gr`` their global and ``a_lr``/``b_lr`` their local
+    rotations (..., 4). Returns new local rotations of ``a`` and ``b``. The middle joint
+    bends in the plane of (a, b, c); an unreachable target is approached as far as the
+    limb allows."""
+    lab = np.linalg.norm(b - a, axis=-1)
+    lcb = np.linalg.norm(b - c, axis=-1)
+    lat = np.clip(np.linalg.norm(t - a, axis=-1), eps, lab + lcb - eps)
+    x = np.array([1.0, 0.0, 0.0])
+    ac = _unit(c - a, x)
+    ab = _unit(b - a, x)
+    ba = -ab
+    bc = _unit(c - b, x)
+    at = _unit(t - a, ac)
+    ac_ab_0 = _angle(ac, ab)
+    ba_bc_0 = _angle(ba, bc)
+    ac_at_0 = _angle(ac, at)
+    ac_ab_1 = np.arccos(np.clip((lcb ** 2 - lab ** 2 - lat ** 2) / (-2.0 * lab * lat), -1.0, 1.0))
+    ba_bc_1 = np.arccos(np.clip((lat ** 2 - lab ** 2 - lcb ** 2) / (-2.0 * lab * lcb), -1.0, 1.0))
+    knee_fallback = quat.rotate(b_gr, np.array([0.0, 0.0, 1.0]))   # straight leg: the knee's local z
+    axis0 = _unit(np.cross(ac, ab), knee_fallback)
+    axis1 = _unit(np.cross(ac, at), axis0)
+    r0 = quat.from_angle_axis(ac_ab_1 - ac_ab_0, quat.inv_rotate(a_gr, axis0))
+    r1 = quat.from_angle_axis(ba_bc_1 - ba_bc_0, quat.inv_rotate(b_gr, axis0))
+    r2 = quat.from_angle_axis(ac_at_0, quat.inv_rotate(a_gr, axis1))
+    # bend (r0, r1) keeps the direction a -> c and sets its length; then swing (r2)
+    return quat.mul(a_lr, quat.mul(r2, r0)), quat.mul(b_lr, r1)
+
+
+def lock_feet(rot, root, contacts, offsets, parents, editable=None, threshold: float = THRESHOLD,
+              blend: int = 2):
+    """Local rotations (T, 22, 4) with the feet locked during contact (see the module
+    docstring). ``rot`` (T, 22, 4), ``root`` (T, 3), ``contacts`` (T, 4), the skeleton's
+    ``offsets`` (22, 3) and ``parents``; ``editable`` (T,) marks the frames that may change
+    (default: all). Root positions are not changed."""
+    rot = np.array(rot, dtype=np.float64, copy=True)
+    root = np.asarray(root, dtype=np.float64)
+    contacts = np.asarray(contacts, dtype=np.float64)
+    T = rot.shape[0]
+    if T == 0:
+        return rot
+    lpos = _lpos(root, offsets, T)
+    gpos0 = global_positions(rot, lpos, parents)
+    touched = np.zeros(T, dtype=bool)
+    for (hip, knee, foot, toe), (cf, ct) in LEGS:
+        wf, af = _weights_and_anchors(contacts[:, cf] > threshold, gpos0[:, foot], editable, blend)
+        wt, at = _weights_and_anchors(contacts[:, ct] > threshold, gpos0[:, toe], editable, blend)
+        act = (wf > 0) | (wt > 0)
+        if not act.any():
+            continue
+        f = np.flatnonzero(act)
+        touched[f] = True
+        r, lp = rot[f], lpos[f]
+        gpos = global_positions(r, lp, parents)
+        target = gpos[:, foot] + wf[f, None] * (af[f] - gpos[:, foot])
+        toe_only = (wf[f] <= 0) & (wt[f] > 0)
+        target = np.where(toe_only[:, None], gpos[:, foot] + wt[f, None] * (at[f] - gpos[:, toe]), target)
+        foot_g = global_rotation(r, parents, foot)
+        a_lr, b_lr = two_bone_ik(gpos[:, hip], gpos[:, knee], gpos[:, foot], target,
+                                 global_rotation(r, parents, hip), global_rotation(r, parents, knee),
+                                 r[:, hip], r[:, knee])
+        r[:, hip], r[:, knee] = a_lr, b_lr
+        # keep the foot's global orientation, then turn it so a locked toe stays put
+        knee_g = global_rotation(r, parents, knee)
+        r[:, foot] = quat.mul(quat.inv(knee_g), foot_g)
+        both = (wt[f] > 0) & (wf[f] > 0)
+        if both.any():
+            gpos = global_positions(r[both], lp[both], parents)
+            cur = gpos[:, toe] - gpos[:, foot]
+            want = gpos[:, toe] + wt[f][both, None] * (at[f][both] - gpos[:, toe]) - gpos[:, foot]
+            g = quat.mul(quat.between(cur, want), foot_g[both])
+            r[both, foot] = quat.mul(quat.inv(knee_g[both]), g)
+        rot[f] = r
+    rot[touched] = quat.normalize(rot[touched])
+    return rot
+
+
+def apply_foot_ik(clip, contacts, editable=None, threshold: float = THRESHOLD, blend: int = 2):
+    """A copy of a LaFAN1 ``clip`` with :func:`lock_feet` applied (its own bone offsets,
+    from the first frame's local translations), and the sliding ``(before, after)`` in cm
+    per contact frame over the editable frames."""
+    rot = lock_feet(clip.rotations, clip.root_positions, contacts, clip.positions, clip.skeleton.parents,
+                    editable, threshold, blend)
+    out = clip.copy(rotations=rot)
+    g0 = global_positions(clip.rotations, clip.positions, clip.skeleton.parents)
+    g1 = global_positions(out.rotations, out.positions, clip.skeleton.parents)
+    return out, (foot_sliding(g0, contacts, threshold, editable), foot_sliding(g1, contacts, threshold, editable))

@@ -1,0 +1,331 @@
+"""Filling the gaps between keys of a LaFAN1 clip with the ONNX generator.
+
+    ib = Inbetweener()                       # or Inbetweener("model.onnx")
+    filled, report = ib.fill(clip)           # every gap between keys, in series
+    print(report.text())
+    alts = ib.variations(clip, k=4)          # four alternatives (sigma 0.5, seeds 0..3)
+
+A gap is a run of non-key frames between two keys (``clip.keys``). Gaps are filled in
+order; each uses up to ``context_frames`` (10) frames before it as context, frames
+generated for an earlier gap included, and the key after it as the target. Authored keys
+are never changed. Frames before the first key or after the last one have no context or no
+target: they hold the nearest key and are listed in the report.
+
+At each key the report gives the junction: the jump (mean joint position in cm, mean local
+rotation in degrees) from the last generated frame to the key, next to the typical
+frame-to-frame motion of the transition; and the arrival residual, the difference between
+the key and the model's own prediction of it (one more step). ``blend`` (on by default)
+spreads that residual over the last ``blend_frames`` generated frames with a smoothstep
+ramp, so the motion runs into the key at the model's own speed instead of jumping.
+``foot_ik`` (on by default) locks the feet during predicted contact (:mod:`.footik`).
+
+:func:`onnx_generator` wraps the batched stepper in the benchmark's generator interface
+(no blend, no IK, no noise) for ``python -m usdinbetween.train bench --model FILE.onnx``.
+
+Never imports torch.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from usdinbetween.interchange import quat
+from usdinbetween.interchange.errors import InputError
+from usdinbetween.interchange.skeleton import lafan1
+
+from . import footik
+from .footik import global_positions
+from .stepper import Stepper, check_quats, contacts_from_positions
+
+DEFAULT_BLEND_FRAMES = 8
+
+
+@dataclass
+class GapReport:
+    """One filled gap: generated frames ``start .. key - 1``, the key after it at ``key``."""
+
+    start: int
+    key: int
+    frames: int
+    context: int
+    junction_pos_cm: float           # mean joint position jump, last generated frame -> key (final result)
+    junction_rot_deg: float          # mean local rotation jump, same frames
+    junction_pos_cm_unblended: float
+    junction_rot_deg_unblended: float
+    typical_pos_cm: float            # median frame-to-frame motion over the transition (context end .. key)
+    typical_rot_deg: float
+    arrival_pos_cm: float            # key vs the model's own prediction of it (the residual blended away)
+    arrival_rot_deg: float
+    blended: bool = False
+    foot_ik: bool = False
+    sliding_before_cm: float | None = None
+    sliding_after_cm: float | None = None
+
+    @property
+    def ratio(self) -> float | None:
+        """Junction position jump relative to the typical frame-to-frame motion."""
+        if self.typical_pos_cm < 1e-6:
+            return None
+        return self.junction_pos_cm / self.typical_pos_cm
+
+
+@dataclass
+class FillReport:
+    gaps: list = field(default_factory=list)
+    held: list = field(default_factory=list)       # (first, last) frame ranges held at the nearest key
+    sigma: float = 0.0
+    seed: int | None = None
+    model: str = ""
+
+    def to_dict(self) -> dict:
+        d = {"model": self.model, "sigma": self.sigma, "seed": self.seed, "held": [list(h) for h in self.held],
+             "gaps": []}
+        for g in self.gaps:
+            e = asdict(g)
+            e["ratio"] = g.ratio
+            d["gaps"].append(e)
+        return d
+
+    def text(self) -> str:
+        if not self.gaps:
+            lines = ["no gaps to fill"]
+        else:
+            lines = [f"{len(self.gaps)} gap(s) filled (sigma {self.sigma:g})"]
+        for g in self.gaps:
+            r = g.ratio
+            s = (f"  frames {g.start}-{g.key - 1} ({g.frames}, context {g.context}) -> key {g.key}: jump "
+                 f"{g.junction_pos_cm:.2f} cm / {g.junction_rot_deg:.2f} deg (typical per frame "
+                 f"{g.typical_pos_cm:.2f} cm / {g.typical_rot_deg:.2f} deg"
+                 + (f", x{r:.1f}" if r is not None else "") + f"); arrival residual {g.arrival_pos_cm:.2f} cm / "
+                 f"{g.arrival_rot_deg:.2f} deg" + (" blended" if g.blended else ""))
+            if g.sliding_before_cm is not None:
+                s += f"; foot sliding {g.sliding_before_cm:.2f} -> {g.sliding_after_cm:.2f} cm/contact frame"
+            lines.append(s)
+        for a, b in self.held:
+            lines.append(f"  frames {a}-{b}: outside the keys, held at the nearest key")
+        return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- helpers
+
+def gaps_of(keys) -> list:
+    """(first, key) of every run of non-key frames between two keys: frames first .. key-1
+    are to be generated, ``key`` is the key after them."""
+    k = np.flatnonzero(np.asarray(keys, dtype=bool))
+    return [(int(a) + 1, int(b)) for a, b in zip(k[:-1], k[1:]) if b - a > 1]
+
+
+def _quat_angle_deg(a, b):
+    d = np.abs(np.sum(quat.normalize(a) * quat.normalize(b), axis=-1))
+    return np.degrees(2.0 * np.arccos(np.clip(d, 0.0, 1.0)))
+
+
+def _motion(rot, lpos, parents):
+    """Per-transition-step (T-1,) mean joint position change (cm) and mean local rotation
+    change (degrees)."""
+    g = global_positions(rot, lpos, parents)
+    dp = np.linalg.norm(g[1:] - g[:-1], axis=-1).mean(axis=-1)
+    dr = _quat_angle_deg(rot[1:], rot[:-1]).mean(axis=-1)
+    return dp, dr
+
+
+def smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def blend_residual(rot, root, key_rot, key_root, pred_rot, pred_root, frames: int):
+    """Spread the arrival residual (key minus the model's prediction of the key) over the
+    last ``frames`` frames of a generated transition ``rot`` (n, J, 4) / ``root`` (n, 3):
+    frame i of the ramp gets the fraction smoothstep((i + 1) / (frames + 1)) of it (the key
+    itself would get all of it). Rotations: the per-joint residual ``key * inv(pred)`` is
+    applied partially by SLERP from the identity."""
+    rot = np.array(rot, dtype=np.float64, copy=True)
+    root = np.array(root, dtype=np.float64, copy=True)
+    n = rot.shape[0]
+    k = int(min(max(frames, 0), n))
+    if k == 0:
+        return rot, root
+    w = smoothstep(np.arange(1, k + 1) / (k + 1.0))                    # (k,)
+    kr = quat.normalize(key_rot)
+    pr = quat.normalize(pred_rot)
+    kr = np.where(np.sum(kr * pr, axis=-1, keepdims=True) < 0, -kr, kr)
+    d = quat.mul(kr, quat.inv(pr))                                      # (J, 4)
+    part = quat.slerp(quat.identity(d.shape[:-1])[None], d[None], w[:, None])   # (k, J, 4)
+    rot[n - k:] = quat.normalize(quat.mul(part, rot[n - k:]))
+    root[n - k:] += w[:, None] * (np.asarray(key_root) - np.asarray(pred_root))[None]
+    return rot, root
+
+
+def check_lafan1_clip(clip, fps: float = 30.0) -> None:
+    ref = lafan1()
+    sk = clip.skeleton
+    where = clip.source or clip.name or "clip"
+    if not sk.same_topology(ref):
+        raise InputError(f"{where}: not on the LaFAN1 skeleton ({sk.num_joints} joints, root {sk.names[0]!r}); "
+                         f"map it onto LaFAN1 first (RigMap.to_lafan1, or `usdinbetween convert IN OUT --rig lafan1`)")
+    if abs(clip.fps - fps) > 0.01:
+        raise InputError(f"{where}: {clip.fps:g} fps; the model runs at {fps:g} fps: resample the clip first")
+
+
+# ---------------------------------------------------------------- the in-betweener
+
+class Inbetweener:
+    """Fills gaps between keys with a :class:`Stepper`. ``model_path`` None: the installed
+    default model. ``blend_frames``: length of the residual ramp before each key;
+    ``ik_blend``: frames over which the foot locks fade in and out."""
+
+    def __init__(self, model_path=None, threads: int | None = None, blend_frames: int = DEFAULT_BLEND_FRAMES,
+                 ik_blend: int = 2, contact_threshold: float = footik.THRESHOLD, stepper: Stepper | None = None):
+        self.stepper = stepper if stepper is not None else Stepper(model_path, threads=threads)
+        self.blend_frames = int(blend_frames)
+        self.ik_blend = int(ik_blend)
+        self.contact_threshold = float(contact_threshold)
+
+    @property
+    def context_frames(self) -> int:
+        return self.stepper.context_frames
+
+    def transition(self, context_rot, context_root, target_rot, target_root, n: int, sigma: float = 0.0,
+                   seed=None, blend: bool = True, context_contacts=None):
+        """One transition in world space: ``(rot (n, 22, 4), root (n, 3), contacts (n, 4),
+        arrival)`` with ``arrival = (pred_rot, pred_root)`` the model's prediction of the
+        target (before any blend)."""
+        st = self.stepper
+        h = st.start(context_rot, context_root, target_rot, target_root, n, sigma=sigma, seed=seed,
+                     context_contacts=context_contacts)
+        rot, root, con = st.generate(h)
+        pred = st.peek(h)
+        if blend:
+            rot, root = blend_residual(rot, root, check_quats(target_rot, "target_rot"), target_root,
+                                       pred.rot, pred.root, self.blend_frames)
+        return rot, root, con, (pred.rot, pred.root)
+
+    def fill(self, clip, sigma: float = 0.0, seed=None, blend: bool = True, foot_ik: bool = True):
+        """Fill every gap of a LaFAN1 ``clip`` (30 fps), in series. Returns ``(clip, report)``:
+        a new clip whose key frames are exactly the input's and every other frame generated
+        (or held, outside the first and last key), and a :class:`FillReport`. ``sigma`` /
+        ``seed``: target noise (one draw per gap from a generator seeded with ``seed``)."""
+        st = self.stepper
+        check_lafan1_clip(clip, st.fps)
+        keys = np.asarray(clip.keys, dtype=bool)
+        kidx = np.flatnonzero(keys)
+        where = clip.source or clip.name or "clip"
+        if len(kidx) == 0:
+            raise InputError(f"{where}: no key frames; nothing to fill between")
+        for t in kidx:   # keys must be valid: say which frame is not
+            check_quats(clip.rotations[t], f"{where}: key frame {t} rotations")
+            if not np.isfinite(clip.positions[t]).all():
+                raise InputError(f"{where}: key frame {t} has non-finite translations")
+        out = clip.copy()
+        rot, pos = out.rotations, out.positions
+        parents = clip.skeleton.parents
+        T = clip.num_frames
+        valid = keys.copy()
+        contacts = np.zeros((T, 4))
+        predicted = np.zeros(T, dtype=bool)
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        report = FillReport(sigma=float(sigma), seed=seed if not isinstance(seed, np.random.Generator) else None,
+                            model=str(st.path))
+        P = st.context_frames
+        for s, b in gaps_of(keys):
+            n = b - s
+            cs = s - 1
+            while cs - 1 >= 0 and s - (cs - 1) <= P and valid[cs - 1]:
+                cs -= 1
+            ctx = slice(cs, s)
+            cc = contacts_from_positions(global_positions(rot[ctx], pos[ctx], parents))
+            cc[predicted[ctx]] = contacts[ctx][predicted[ctx]]
+            g_rot, g_root, g_con, (p_rot, p_root) = self.transition(
+                rot[ctx], pos[ctx, 0], rot[b], pos[b, 0], n, sigma=sigma, seed=rng, blend=False,
+                context_contacts=cc)
+            key_rot = check_quats(rot[b], "key")
+            # junction before blending
+            lp = np.concatenate([pos[s - 1:s], np.repeat(pos[s - 1:s], n, axis=0), pos[b:b + 1]], axis=0)
+            lp[1:n + 1, 0] = g_root
+            seq = np.concatenate([rot[s - 1:s], g_rot, rot[b:b + 1]], axis=0)
+            dp0, dr0 = _motion(seq, lp, parents)
+            pred_lp = pos[b].copy()
+            pred_lp[0] = p_root
+            ap = float(np.linalg.norm(global_positions(key_rot, pos[b], parents)
+                                      - global_positions(p_rot, pred_lp, parents), axis=-1).mean())
+            ar = float(_quat_angle_deg(key_rot, p_rot).mean())
+            if blend:
+                g_rot, g_root = blend_residual(g_rot, g_root, key_rot, pos[b, 0], p_rot, p_root, self.blend_frames)
+            rot[s:b] = g_rot
+            pos[s:b] = pos[s - 1]
+            pos[s:b, 0] = g_root
+            contacts[s:b] = g_con
+            predicted[s:b] = True
+            valid[s:b] = True
+            gr = GapReport(start=s, key=b, frames=n, context=s - cs, junction_pos_cm=0.0, junction_rot_deg=0.0,
+                           junction_pos_cm_unblended=float(dp0[-1]), junction_rot_deg_unblended=float(dr0[-1]),
+                           typical_pos_cm=float(np.median(dp0[:-1])), typical_rot_deg=float(np.median(dr0[:-1])),
+                           arrival_pos_cm=ap, arrival_rot_deg=ar, blended=bool(blend))
+            if foot_ik:
+                win = slice(cs, b + 1)
+                wc = contacts[win].copy()
+                lab = contacts_from_positions(global_positions(rot[win], pos[win], parents))
+                wc[~predicted[win]] = lab[~predicted[win]]
+                editable = np.zeros(b + 1 - cs, dtype=bool)
+                editable[s - cs:b - cs] = True
+                sub = out.slice(cs, b + 1)
+                sub.rotations = rot[win]
+                sub.positions = pos[win]
+                fixed, (before, after) = footik.apply_foot_ik(sub, wc, editable, self.contact_threshold,
+                                                              self.ik_blend)
+                rot[s:b] = fixed.rotations[s - cs:b - cs]
+                gr.foot_ik, gr.sliding_before_cm, gr.sliding_after_cm = True, before, after
+            dp1, dr1 = _motion(rot[b - 1:b + 1], pos[b - 1:b + 1], parents)
+            gr.junction_pos_cm, gr.junction_rot_deg = float(dp1[-1]), float(dr1[-1])
+            report.gaps.append(gr)
+        # outside the first / last key: hold
+        first, last = int(kidx[0]), int(kidx[-1])
+        if first > 0:
+            rot[:first], pos[:first] = rot[first], pos[first]
+            report.held.append((0, first - 1))
+        if last < T - 1:
+            rot[last + 1:], pos[last + 1:] = rot[last], pos[last]
+            report.held.append((last + 1, T - 1))
+        out.keys = keys.copy()
+        out.meta = dict(out.meta)
+        out.meta["inbetween"] = report.to_dict()
+        return out, report
+
+    def variations(self, clip, k: int, sigma: float = 0.5, seed: int = 0, blend: bool = True,
+                   foot_ik: bool = True) -> list:
+        """``k`` alternative fills of ``clip`` with target noise ``sigma`` and seeds
+        ``seed, seed + 1, ...``; each clip's report is in ``clip.meta['inbetween']``."""
+        k = int(k)
+        if k < 1:
+            raise InputError(f"variations: k must be at least 1 (got {k})")
+        return [self.fill(clip, sigma=sigma, seed=int(seed) + i, blend=blend, foot_ik=foot_ik)[0] for i in range(k)]
+
+
+# ---------------------------------------------------------------- benchmark interface
+
+def onnx_generator(path=None, n_past: int = 10, threads: int | None = 0, stepper: Stepper | None = None):
+    """A generator for ``usdinbetween.train.metrics`` from an ONNX model:
+    ``gen(ctx_rot (B, P, J, 4), ctx_root (B, P, 3), target_rot (B, J, 4), target_root (B, 3), n)
+    -> (rot (B, n, J, 4), root (B, n, 3))``, all B transitions stepped together by the
+    batched stepper, with the last ``n_past`` context frames, no noise, no blend, no foot
+    IK. ``threads`` 0: onnxruntime's default thread count (throughput over latency).
+
+    Context contacts are computed from the context's foot speeds with the training rule;
+    the last context frame copies the previous frame's label (training labelled it with
+    the next, ground-truth frame, which a generator is not given)."""
+    st = stepper if stepper is not None else Stepper(path, threads=threads)
+    n_past = int(n_past)
+    if n_past < 1:
+        raise InputError(f"n_past must be at least 1 (got {n_past})")
+
+    def generator(ctx_rot, ctx_root, target_rot, target_root, n):
+        ctx_rot = np.asarray(ctx_rot, dtype=np.float64)[:, -n_past:]
+        ctx_root = np.asarray(ctx_root, dtype=np.float64)[:, -n_past:]
+        h = st.start_batch(ctx_rot, ctx_root, target_rot, target_root, int(n))
+        rot, root, _ = st.generate(h)
+        return rot, root
+
+    generator.stepper = st
+    return generator
