@@ -15,8 +15,8 @@ The PyTorch generator comes from ``--checkpoint`` (a training checkpoint), or el
 rebuilt from the ONNX file's initializers: the exporter keeps the parameter names
 (``gen.<state-dict key>``), the configuration is in the metadata, and the rebuilt model is
 checked against onnxruntime on one step before it is timed; a model whose names do not map
-needs ``--checkpoint``. This module imports torch only for that row, lazily; the rest of
-``usdinbetween.runtime`` never does.
+needs ``--checkpoint``. That row lives in ``usdinbetween.train.torch_bench`` and is imported only when torch is
+installed; ``usdinbetween.runtime`` itself never imports torch.
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ import numpy as np
 
 from usdinbetween.interchange import quat
 from usdinbetween.interchange.clip import Clip
-from usdinbetween.interchange.errors import InputError, ModelError, UsdInbetweenError
+from usdinbetween.interchange.errors import UsdInbetweenError
 from usdinbetween.interchange.fileio import atomic_open
 from usdinbetween.interchange.skeleton import lafan1
 
@@ -68,13 +68,13 @@ def synthetic_motion(T: int, seed: int = 0):
     return quat.from_euler(ang, "zyx"), root
 
 
-def _stats(times_s: np.ndarray, batch: int) -> dict:
+def step_stats(times_s: np.ndarray, batch: int) -> dict:
     t = np.asarray(times_s) * 1e3
     return {"median_ms": round(float(np.median(t)), 4), "p99_ms": round(float(np.percentile(t, 99)), 4),
             "frames_per_s": round(float(batch * len(t) / (t.sum() / 1e3)), 1)}
 
 
-def _steps_for(batch: int, steps: int) -> int:
+def steps_for(batch: int, steps: int) -> int:
     return max(20, int(steps / max(1.0, np.sqrt(batch))))
 
 
@@ -82,7 +82,7 @@ def bench_onnxruntime(st: Stepper, batches, steps: int, warmup: int = 10) -> dic
     rot, root = synthetic_motion(41)
     out = {}
     for B in batches:
-        n = _steps_for(B, steps)
+        n = steps_for(B, steps)
         ctx_r = np.repeat(rot[None, :10], B, axis=0)
         ctx_p = np.repeat(root[None, :10], B, axis=0)
         with warnings.catch_warnings():
@@ -97,93 +97,7 @@ def bench_onnxruntime(st: Stepper, batches, steps: int, warmup: int = 10) -> dic
             t0 = clock()
             st.step(h)
             times[i] = clock() - t0
-        out[f"b{B}"] = _stats(times, B)
-    return out
-
-
-def torch_generator(st: Stepper, checkpoint=None):
-    """The PyTorch generator of the model (see the module docstring); imports torch."""
-    import torch
-    from usdinbetween.train.model import Generator, ModelConfig
-
-    if checkpoint:
-        from usdinbetween.train.export import generator_from_checkpoint
-        try:
-            ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
-        except Exception as e:
-            raise InputError(f"{checkpoint}: not a readable checkpoint ({type(e).__name__}: {e})") from None
-        gen = generator_from_checkpoint(ck)
-        source = f"checkpoint {checkpoint}"
-    else:
-        try:
-            import onnx
-            from onnx import numpy_helper
-        except ImportError:
-            raise ModelError("rebuilding the PyTorch model from ONNX needs the onnx package; "
-                             "pass --checkpoint instead") from None
-        m = onnx.load(str(st.path))
-        inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
-        cfg = ModelConfig.from_dict(st.meta["model_config"])
-        gen = Generator(cfg, st.skeleton.offsets, st.skeleton.parents)
-        sd = gen.state_dict()
-        new = {}
-        for k, v in sd.items():
-            if k == "offsets":
-                new[k] = v
-                continue
-            a = inits.get("gen." + k)
-            if a is None or tuple(a.shape) != tuple(v.shape):
-                raise ModelError(f"{st.path}: cannot map ONNX initializers onto the PyTorch generator "
-                                 f"('gen.{k}' missing or reshaped); pass --checkpoint for the torch row")
-            new[k] = torch.from_numpy(np.array(a, dtype=np.float32))
-        gen.load_state_dict(new)
-        gen.eval()
-        source = "rebuilt from the ONNX initializers"
-    # check against onnxruntime on a few steps
-    rot, root = synthetic_motion(41, seed=3)
-    h = st.start(rot[:10], root[:10], rot[40], root[40], 30)
-    a = st.save(h)
-    st.step(h)
-    with torch.no_grad():
-        t = {k: torch.from_numpy(np.array(a[k])) for k in ("rot", "root", "prev_root", "contacts", "target_rot",
-                                                         "target_root", "tta", "noise", "h", "c")}
-        q, r, *_ = gen.step(t["rot"], t["root"], t["prev_root"], t["contacts"], t["target_rot"], t["target_root"],
-                            t["tta"], t["noise"], t["h"], t["c"])
-    err = max(float(np.abs(q.numpy() - h.rot).max()), float(np.abs(r.numpy() - h.root).max()))
-    if err > 1e-3:
-        raise ModelError(f"the PyTorch generator ({source}) disagrees with the ONNX model by {err:.3g} on one step; "
-                         f"pass the checkpoint this model was exported from")
-    return gen, source
-
-
-def bench_torch(gen, st: Stepper, batches, steps: int, threads: int, warmup: int = 10) -> dict:
-    import torch
-    torch.set_num_threads(max(1, threads))
-    rot, root = synthetic_motion(41)
-    out = {}
-    for B in batches:
-        n = _steps_for(B, steps)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            h = st.start_batch(np.repeat(rot[None, :10], B, 0), np.repeat(root[None, :10], B, 0),
-                               np.repeat(rot[None, 40], B, 0), np.repeat(root[None, 40], B, 0), 500, sigma=0.5,
-                               seed=0)
-        s = st.save(h)
-        x = {k: torch.from_numpy(np.array(s[k])) for k in ("rot", "root", "prev_root", "contacts", "target_rot",
-                                                         "target_root", "tta", "noise", "h", "c")}
-        times = np.empty(n)
-        clock = time.perf_counter
-        with torch.no_grad():
-            for i in range(warmup + n):
-                t0 = clock()
-                q, r, ct, hh, cc, _ = gen.step(x["rot"], x["root"], x["prev_root"], x["contacts"], x["target_rot"],
-                                               x["target_root"], x["tta"], x["noise"], x["h"], x["c"])
-                x["prev_root"], x["root"], x["rot"], x["contacts"], x["h"], x["c"] = x["root"], r, q, ct, hh, cc
-                x["tta"] = x["tta"] - 1.0
-                q.numpy().copy(), r.numpy().copy(), ct.numpy().copy()
-                if i >= warmup:
-                    times[i - warmup] = clock() - t0
-        out[f"b{B}"] = _stats(times, B)
+        out[f"b{B}"] = step_stats(times, B)
     return out
 
 
@@ -223,13 +137,13 @@ def run(model=None, out=None, checkpoint=None, threads: int = 1, steps: int = 30
     res = {"onnxruntime": bench_onnxruntime(st, batches, steps)}
     torch_note = None
     if torch_row:
-        try:
-            import torch  # noqa: F401
-            have_torch = True
-        except ImportError:
-            have_torch = False
+        import importlib.util
+        have_torch = importlib.util.find_spec("torch") is not None
+        if not have_torch:
             torch_note = "PyTorch is not installed"
-        if have_torch:
+        else:
+            # the PyTorch row lives in train/ (the only place that imports torch)
+            from usdinbetween.train.torch_bench import bench_torch, torch_generator
             gen, source = torch_generator(st, checkpoint)
             res["torch"] = bench_torch(gen, st, batches, steps, threads)
             res["torch"]["source"] = source

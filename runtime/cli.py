@@ -112,7 +112,6 @@ def _read_input(a):
 
 
 def cmd_fill(a) -> int:
-    from usdinbetween.interchange.errors import InputError
     from usdinbetween.interchange.fileio import check_not_input
     from usdinbetween.runtime.inbetween import Inbetweener, gaps_of
     t0 = time.time()

@@ -378,7 +378,7 @@ class Trainer:
         metrics = self.run / "metrics.jsonl"
         if self.loss_scale is None:
             self.calibrate_scales()
-            self.log(f"loss scales at initialisation: " + ", ".join(f"{k} {v:.4g}" for k, v in self.loss_scale.items()))
+            self.log("loss scales at initialisation: " + ", ".join(f"{k} {v:.4g}" for k, v in self.loss_scale.items()))
         t_start = time.time()
         elapsed0 = self.elapsed
         last_ck = time.time()

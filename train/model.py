@@ -15,8 +15,7 @@ Conventions (documented deviations and choices, see method.md §10):
 """
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn

@@ -1,0 +1,90 @@
+"""runtime.preview: PNG strips and GIF animations of a clip, and cmd_preview's checks."""
+import argparse
+import struct
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from usdinbetween.interchange.bvh import write_bvh  # noqa: E402
+from usdinbetween.interchange.errors import InputError  # noqa: E402
+from usdinbetween.runtime.preview import cmd_preview, preview  # noqa: E402
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_size(path):
+    """(width, height) from the IHDR chunk, after checking the PNG signature."""
+    data = path.read_bytes()
+    assert data[:8] == PNG_SIGNATURE
+    assert data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_png_strip_with_keys(tmp_path, make_clip):
+    clip = make_clip(61, seed=3, keys=list(range(10)) + [40, 60])
+    out = tmp_path / "strip.png"
+    drawn = preview(clip, out, title="synthetic")
+    assert out.stat().st_size > 5000
+    w, h = png_size(out)
+    assert w > 4 * h > 0  # a strip of panels side by side
+    assert len(drawn) == 8 and drawn[0] == 0 and drawn[-1] == 60
+    assert any(clip.keys[f] for f in drawn) and not all(clip.keys[f] for f in drawn)
+    assert not list(tmp_path.glob(".strip.*"))  # no temporary file left behind
+
+
+def test_png_frames_list_and_count(tmp_path, make_clip):
+    clip = make_clip(30, seed=1, keys=[0, 29])
+    assert preview(clip, tmp_path / "a.png", frames=[0, 5, 29]) == [0, 5, 29]
+    assert len(preview(clip, tmp_path / "b.png", frames=4)) == 4
+    png_size(tmp_path / "a.png")
+    with pytest.raises(InputError, match="outside"):
+        preview(clip, tmp_path / "c.png", frames=[0, 30])
+    assert not (tmp_path / "c.png").exists()
+
+
+def test_gif_animation(tmp_path, make_clip):
+    pytest.importorskip("PIL")
+    clip = make_clip(12, seed=2, keys=[0, 11])
+    out = tmp_path / "anim.gif"
+    drawn = preview(clip, out)
+    assert drawn == list(range(12))
+    data = out.read_bytes()
+    assert data[:6] in (b"GIF89a", b"GIF87a") and len(data) > 2000
+    from PIL import Image
+    with Image.open(out) as im:
+        assert im.n_frames == 12
+
+
+@pytest.mark.parametrize("name", ["out.jpg", "out.usda", "out"])
+def test_bad_extension(tmp_path, make_clip, name):
+    clip = make_clip(10, seed=0)
+    with pytest.raises(InputError, match=r"\.png.*\.gif"):
+        preview(clip, tmp_path / name)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_non_finite_clip_refused(tmp_path, make_clip):
+    clip = make_clip(10, seed=0)
+    clip.rotations[3, 2] = np.nan
+    with pytest.raises(InputError, match="non-finite"):
+        preview(clip, tmp_path / "x.png")
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_cmd_preview(tmp_path, make_clip, capsys):
+    clip = make_clip(20, seed=4)
+    src = tmp_path / "take.bvh"
+    write_bvh(clip, src)
+    out = tmp_path / "take.png"
+    assert cmd_preview(argparse.Namespace(file=str(src), output=str(out), frames=3)) == 0
+    png_size(out)
+    assert "3 frames drawn" in capsys.readouterr().out
+    # default output beside the input
+    assert cmd_preview(argparse.Namespace(file=str(src), output=None, frames=None)) == 0
+    png_size(tmp_path / "take.preview.png")
+    with pytest.raises(InputError, match=r"\.png.*\.gif"):
+        cmd_preview(argparse.Namespace(file=str(src), output=str(tmp_path / "take.mp4"), frames=None))
+    with pytest.raises(InputError, match="no such file"):
+        cmd_preview(argparse.Namespace(file=str(tmp_path / "missing.bvh"), output=str(out), frames=None))

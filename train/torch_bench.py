@@ -1,0 +1,98 @@
+"""The PyTorch eager row of the runtime benchmark (``python -m usdinbetween.runtime.bench``):
+the same generator stepped in torch, rebuilt from the ONNX initializers or loaded from a
+checkpoint and checked against onnxruntime before it is timed."""
+from __future__ import annotations
+
+import time
+import warnings
+
+import numpy as np
+import torch
+
+from usdinbetween.interchange.errors import InputError, ModelError
+from usdinbetween.runtime.bench import step_stats, steps_for, synthetic_motion
+from usdinbetween.runtime.stepper import Stepper
+
+from .model import Generator, ModelConfig
+
+
+def torch_generator(st: Stepper, checkpoint=None):
+    """The PyTorch generator of the ONNX model behind ``st``."""
+    if checkpoint:
+        from usdinbetween.train.export import generator_from_checkpoint
+        try:
+            ck = torch.load(checkpoint, map_location="cpu", weights_only=False)
+        except Exception as e:
+            raise InputError(f"{checkpoint}: not a readable checkpoint ({type(e).__name__}: {e})") from None
+        gen = generator_from_checkpoint(ck)
+        source = f"checkpoint {checkpoint}"
+    else:
+        try:
+            import onnx
+            from onnx import numpy_helper
+        except ImportError:
+            raise ModelError("rebuilding the PyTorch model from ONNX needs the onnx package; "
+                             "pass --checkpoint instead") from None
+        m = onnx.load(str(st.path))
+        inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+        cfg = ModelConfig.from_dict(st.meta["model_config"])
+        gen = Generator(cfg, st.skeleton.offsets, st.skeleton.parents)
+        sd = gen.state_dict()
+        new = {}
+        for k, v in sd.items():
+            if k == "offsets":
+                new[k] = v
+                continue
+            a = inits.get("gen." + k)
+            if a is None or tuple(a.shape) != tuple(v.shape):
+                raise ModelError(f"{st.path}: cannot map ONNX initializers onto the PyTorch generator "
+                                 f"('gen.{k}' missing or reshaped); pass --checkpoint for the torch row")
+            new[k] = torch.from_numpy(np.array(a, dtype=np.float32))
+        gen.load_state_dict(new)
+        gen.eval()
+        source = "rebuilt from the ONNX initializers"
+    # check against onnxruntime on a few steps
+    rot, root = synthetic_motion(41, seed=3)
+    h = st.start(rot[:10], root[:10], rot[40], root[40], 30)
+    a = st.save(h)
+    st.step(h)
+    with torch.no_grad():
+        t = {k: torch.from_numpy(np.array(a[k])) for k in ("rot", "root", "prev_root", "contacts", "target_rot",
+                                                         "target_root", "tta", "noise", "h", "c")}
+        q, r, *_ = gen.step(t["rot"], t["root"], t["prev_root"], t["contacts"], t["target_rot"], t["target_root"],
+                            t["tta"], t["noise"], t["h"], t["c"])
+    err = max(float(np.abs(q.numpy() - h.rot).max()), float(np.abs(r.numpy() - h.root).max()))
+    if err > 1e-3:
+        raise ModelError(f"the PyTorch generator ({source}) disagrees with the ONNX model by {err:.3g} on one step; "
+                         f"pass the checkpoint this model was exported from")
+    return gen, source
+
+
+def bench_torch(gen, st: Stepper, batches, steps: int, threads: int, warmup: int = 10) -> dict:
+    torch.set_num_threads(max(1, threads))
+    rot, root = synthetic_motion(41)
+    out = {}
+    for B in batches:
+        n = steps_for(B, steps)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            h = st.start_batch(np.repeat(rot[None, :10], B, 0), np.repeat(root[None, :10], B, 0),
+                               np.repeat(rot[None, 40], B, 0), np.repeat(root[None, 40], B, 0), 500, sigma=0.5,
+                               seed=0)
+        s = st.save(h)
+        x = {k: torch.from_numpy(np.array(s[k])) for k in ("rot", "root", "prev_root", "contacts", "target_rot",
+                                                         "target_root", "tta", "noise", "h", "c")}
+        times = np.empty(n)
+        clock = time.perf_counter
+        with torch.no_grad():
+            for i in range(warmup + n):
+                t0 = clock()
+                q, r, ct, hh, cc, _ = gen.step(x["rot"], x["root"], x["prev_root"], x["contacts"], x["target_rot"],
+                                               x["target_root"], x["tta"], x["noise"], x["h"], x["c"])
+                x["prev_root"], x["root"], x["rot"], x["contacts"], x["h"], x["c"] = x["root"], r, q, ct, hh, cc
+                x["tta"] = x["tta"] - 1.0
+                q.numpy().copy(), r.numpy().copy(), ct.numpy().copy()
+                if i >= warmup:
+                    times[i - warmup] = clock() - t0
+        out[f"b{B}"] = step_stats(times, B)
+    return out
