@@ -331,6 +331,10 @@ def main(argv=None) -> int:
     except UsdInbetweenError as e:
         print(f"usdinbetween: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # disk full, permissions, ...: the previous output is left intact
+        where = e.filename or ""
+        print(f"usdinbetween: error: {where + ': ' if where else ''}{e.strerror or e}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("usdinbetween: interrupted", file=sys.stderr)
         return 130

@@ -164,6 +164,7 @@ class Handle:
         self.frames_done = np.zeros((B,), np.int64)
         self.yaw = np.tile([1.0, 0.0, 0.0, 0.0], (B, 1))
         self.origin = np.zeros((B, 3))
+        self.sign = np.ones((B, NJ))                 # caller's quaternion signs (see Stepper._start)
         self._R = np.tile(np.eye(3), (B, 1, 1))      # yaw as a matrix, for the per-step world mapping
         self._L = np.tile(np.eye(4), (B, 1, 1))      # left multiplication by yaw
         self._io = None
@@ -191,7 +192,7 @@ class Handle:
     def pose(self) -> Pose:
         """The current frame in world space: the last generated one, or the last context
         frame before the first step."""
-        rot = self.rot.astype(np.float64)
+        rot = self.rot.astype(np.float64) * self.sign[..., None]
         rot[:, 0] = np.matmul(self._L, rot[:, 0, :, None])[..., 0]
         root = np.matmul(self._R, self.root[:, :, None].astype(np.float64))[..., 0]
         root += self.origin
@@ -418,14 +419,19 @@ class Stepper:
         # canonical frame of each row: its last context frame
         yaw, origin = canonical.frame_of(crot[:, -1, 0], croot[:, -1])
         crot, croot = canonical.to_canonical(crot, croot, yaw[:, None], origin[:, None])
-        # hemisphere-continuous over time, keeping the sign of the last context frame so the
-        # generated frames continue it in world space too
+        # The model's hemisphere rule (as in training): every joint's quaternion has w >= 0
+        # at the last context frame, the context is continuous over time and the target lies
+        # in the hemisphere nearest the last context frame. Outputs are given back with the
+        # caller's own signs (``sign``), so they continue the caller's context.
         crot = quat.unroll(crot[:, ::-1], axis=1)[:, ::-1]
+        sign = np.where(crot[:, -1, :, 0] < 0, -1.0, 1.0)
+        crot = crot * sign[:, None, :, None]
         trot, troot = canonical.to_canonical(trot, troot, yaw, origin)
         trot = canonical.align_hemisphere(trot, crot[:, -1])
 
         h = self._new_handle(B, batched)
         h._set_frame(yaw, origin)
+        h.sign[...] = sign
         h.target_rot[:], h.target_root[:] = trot, troot
         h.noise[:] = z
         for t in range(P - 1):   # teacher-forced warm-up; outputs discarded, state kept
@@ -517,6 +523,7 @@ class Stepper:
             rot[:, i] = h.rot
             root[:, i] = h.root
             con[:, i] = h.contacts
+        rot *= h.sign[:, None, :, None]
         rot, root = canonical.to_world(rot, root, h.yaw[:, None], h.origin[:, None])
         if not h.batched:
             return rot[0], root[0], con[0]
@@ -562,7 +569,7 @@ class Stepper:
         """A plain dict of numpy arrays holding the whole state (copyable, picklable)."""
         d = {k: getattr(h, k).copy() for k in Handle._IN}
         d.update(frames_left=h.frames_left.copy(), frames_done=h.frames_done.copy(), yaw=h.yaw.copy(),
-                 origin=h.origin.copy(), batched=np.array(h.batched),
+                 origin=h.origin.copy(), sign=h.sign.copy(), batched=np.array(h.batched),
                  contract_version=np.array(CONTRACT_VERSION), hidden=np.array(self.hidden))
         return d
 
@@ -577,7 +584,7 @@ class Stepper:
                                  f"this model has {self.hidden}")
             B = int(np.asarray(state["rot"]).shape[0])
             h = self._new_handle(B, bool(state["batched"]))
-            for k in Handle._IN + ("frames_left", "frames_done", "yaw", "origin"):
+            for k in Handle._IN + ("frames_left", "frames_done", "yaw", "origin", "sign"):
                 v = np.asarray(state[k])
                 dst = getattr(h, k)
                 if v.shape != dst.shape:
@@ -598,7 +605,7 @@ class Stepper:
             raise InputError("stack needs at least one handle")
         states = [self.save(x) for x in handles]
         d = {k: np.concatenate([s[k] for s in states], axis=0) for k in Handle._IN + (
-            "frames_left", "frames_done", "yaw", "origin")}
+            "frames_left", "frames_done", "yaw", "origin", "sign")}
         d.update(batched=np.array(True), contract_version=np.array(CONTRACT_VERSION), hidden=np.array(self.hidden))
         return self.restore(d)
 
@@ -622,7 +629,7 @@ class Stepper:
         i = int(index)
         if not -batch.batch <= i < batch.batch:
             raise InputError(f"row {index} is outside the batch of {batch.batch}")
-        for k in Handle._IN + ("frames_left", "frames_done"):
+        for k in Handle._IN + ("frames_left", "frames_done", "sign"):
             getattr(batch, k)[i] = getattr(h, k)[0]
         yaw, origin = batch.yaw.copy(), batch.origin.copy()
         yaw[i], origin[i] = h.yaw[0], h.origin[0]

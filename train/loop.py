@@ -96,6 +96,21 @@ def mirror_batch(rot, root, contacts, swap):
     return rot, root, contacts
 
 
+def hemisphere_rule(rot, last_ctx: int, target: int):
+    """The model's quaternion-sign convention, shared with the runtime stepper: each joint
+    has w >= 0 at the last context frame (windows are already continuous over time), and
+    the target lies in the hemisphere nearest that frame. q and -q are the same rotation,
+    but the model takes raw quaternions and linear differences, so the sign must not depend
+    on where a clip happened to start."""
+    sign = torch.where(rot[:, last_ctx - 1, :, :1] < 0, -1.0, 1.0)
+    rot = rot * sign[:, None]
+    tgt = rot[:, target]
+    flip = torch.where((tgt * rot[:, last_ctx - 1]).sum(-1, keepdim=True) < 0, -1.0, 1.0)
+    rot = rot.clone()
+    rot[:, target] = tgt * flip
+    return rot
+
+
 def compute_stats(rot, root, contacts, max_offset: int = 30) -> dict:
     """Mean / std of the generator's input and output features on training windows."""
     N, W = rot.shape[:2]
@@ -281,7 +296,7 @@ class Trainer:
         r, p, c = rot[idx, sl], root[idx, sl], con[idx, sl]
         if cfg.mirror and self.rng.random() < 0.5:
             r, p, c = mirror_batch(r, p, c, self.swap)
-        return r, p, c, n_past, L
+        return hemisphere_rule(r, n_past, n_past + L), p, c, n_past, L
 
     def losses(self, r, p, c, n_past, L):
         cfg = self.cfg

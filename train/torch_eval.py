@@ -16,6 +16,7 @@ from usdinbetween.interchange.kinematics import fk
 from usdinbetween.interchange.skeleton import lafan1
 
 from .data import foot_contacts
+from .loop import hemisphere_rule
 
 
 def torch_generator(gen, sigma: float = 0.0, seed: int = 0):
@@ -35,9 +36,11 @@ def torch_generator(gen, sigma: float = 0.0, seed: int = 0):
         rot[:, :P], root[:, :P], c[:, :P] = ctx_rot, ctx_root, con
         rot[:, P + n], root[:, P + n] = target_rot, target_root
         noise = sigma * torch.randn(B, 2 * gen.cfg.emb, generator=g) if sigma > 0 else None
+        sign = np.where(rot[:, P - 1, :, :1] < 0, -1.0, 1.0).astype(np.float32)   # (B, J, 1)
+        trot = hemisphere_rule(torch.from_numpy(rot), P, P + n)
         with torch.no_grad():
-            q, _, r, _ = gen.rollout(torch.from_numpy(rot), torch.from_numpy(root), torch.from_numpy(c), P, n, P + n, noise)
-        return q.numpy().astype(np.float64), r.numpy().astype(np.float64)
+            q, _, r, _ = gen.rollout(trot, torch.from_numpy(root), torch.from_numpy(c), P, n, P + n, noise)
+        return q.numpy().astype(np.float64) * sign[:, None], r.numpy().astype(np.float64)
 
     return run
 
