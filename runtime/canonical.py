@@ -25,29 +25,9 @@ from __future__ import annotations
 import numpy as np
 
 from usdinbetween.interchange import quat
+from usdinbetween.interchange.features import facing_direction, facing_yaw  # noqa: F401 (one rule for train and runtime)
 
 _UP = np.array([0.0, 1.0, 0.0])
-
-
-def facing_direction(root_rot: np.ndarray) -> np.ndarray:
-    """Unit facing vectors (..., 3) on the XZ plane: the root's global rotation applied to
-    local +Y, projected on XZ. Zero where that projection vanishes (root's +Y vertical)."""
-    fwd = quat.rotate(root_rot, _UP) * np.array([1.0, 0.0, 1.0])
-    n = np.linalg.norm(fwd, axis=-1, keepdims=True)
-    return np.where(n > 1e-12, fwd / np.maximum(n, 1e-12), 0.0)
-
-
-def facing_yaw(root_rot: np.ndarray) -> np.ndarray:
-    """Yaw quaternions (..., 4) about +Y taking +X onto the root's facing direction.
-
-    A rotation by ``a`` about +Y maps +X to ``(cos a, 0, -sin a)``, so
-    ``a = atan2(-f_z, f_x)``. Where the facing is undefined (the root's local +Y is
-    vertical) the yaw is the identity, as in training."""
-    f = facing_direction(root_rot)
-    a = np.arctan2(-f[..., 2], f[..., 0])
-    a = np.where(np.abs(f[..., 0]) + np.abs(f[..., 2]) > 0, a, 0.0)
-    z = np.zeros_like(a)
-    return np.stack([np.cos(a / 2), z, np.sin(a / 2), z], axis=-1)
 
 
 def frame_of(last_root_rot: np.ndarray, last_root: np.ndarray):

@@ -42,7 +42,8 @@ import numpy as np
 
 from usdinbetween.interchange import quat
 from usdinbetween.interchange.errors import InputError, ModelError, UsdInbetweenError
-from usdinbetween.interchange.skeleton import Skeleton, lafan1, lafan1_contact_joints
+from usdinbetween.interchange.features import VELFACTOR, foot_contacts
+from usdinbetween.interchange.skeleton import Skeleton, lafan1
 
 from . import canonical
 from .footik import global_positions
@@ -53,7 +54,6 @@ INPUTS = ("rot", "root", "prev_root", "contacts", "target_rot", "target_root", "
 OUTPUTS = ("next_rot", "next_root", "next_contacts", "h_out", "c_out")
 META_KEY = "usdinbetween"
 UNIT_TOL = 1e-3          # quaternions with | |q| - 1 | below this are normalised, others rejected
-VELFACTOR = 0.02         # cm^2 per frame: the training contact rule (method.md §1)
 LONG_FACTOR = 4          # n_frames above LONG_FACTOR * max_transition warns
 DEFAULT_MODEL = "models/default.onnx"
 MODEL_HINT = "pass --model FILE.onnx (see runtime/models/README.md for how to get one)"
@@ -118,15 +118,9 @@ def _shape(a, what: str, shape: tuple) -> np.ndarray:
 
 
 def contacts_from_positions(gpos: np.ndarray, velfactor: float = VELFACTOR) -> np.ndarray:
-    """Contacts (..., T, 4) from global positions (..., T, 22, 3) by the training rule:
-    squared displacement t -> t+1 of [LeftFoot, LeftToe, RightFoot, RightToe] below
-    ``velfactor``; the last frame copies the previous one (all zero for one frame)."""
-    p = np.asarray(gpos)[..., lafan1_contact_joints(), :]
-    T = p.shape[-3]
-    if T < 2:
-        return np.zeros(p.shape[:-1], dtype=np.float64)
-    c = (np.sum((p[..., 1:, :, :] - p[..., :-1, :, :]) ** 2, axis=-1) < velfactor).astype(np.float64)
-    return np.concatenate([c, c[..., -1:, :]], axis=-2)
+    """The training contact rule (:func:`usdinbetween.interchange.features.foot_contacts`)
+    as float model inputs (..., T, 4)."""
+    return foot_contacts(gpos, velfactor=velfactor).astype(np.float64)
 
 
 # --------------------------------------------------------------------- the handle

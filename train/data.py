@@ -37,10 +37,11 @@ import numpy as np
 
 from usdinbetween.interchange import quat
 from usdinbetween.interchange.bvh import read_bvh
+from usdinbetween.interchange.features import VELFACTOR, facing_yaw, foot_contacts  # noqa: F401 (re-exported)
 from usdinbetween.interchange.errors import InputError
 from usdinbetween.interchange.fileio import atomic_path
 from usdinbetween.interchange.kinematics import fk, ik
-from usdinbetween.interchange.skeleton import lafan1, lafan1_contact_joints
+from usdinbetween.interchange.skeleton import lafan1
 
 from . import splits as _splits
 
@@ -49,7 +50,6 @@ FEATURE_LAYOUT_VERSION = 1
 
 N_PAST = 10
 FACING_FRAME = N_PAST - 1   # the root faces +X on this frame of every window
-VELFACTOR = 0.02            # cm² per frame, official contact threshold
 FPS = 30.0
 
 CONVERT_HINT = "convert them first with `usdinbetween convert-dataset SRC OUT --rig lafan1`"
@@ -124,29 +124,6 @@ def window_fk(rot, root, offsets, parents):
 def window_starts(n_frames: int, window: int, stride: int) -> np.ndarray:
     """First frames of the windows of a clip: ``while start + window < n_frames``."""
     return np.arange(0, max(n_frames - window, 0), stride, dtype=np.int64)
-
-
-def foot_contacts(gpos: np.ndarray, joints=None, velfactor: float = VELFACTOR) -> np.ndarray:
-    """Contacts (..., T, len(joints)) from global positions (..., T, J, 3): squared
-    displacement from t to t+1 below ``velfactor``; the last frame copies the previous."""
-    joints = lafan1_contact_joints() if joints is None else list(joints)
-    p = np.asarray(gpos)[..., joints, :]
-    c = np.sum((p[..., 1:, :, :] - p[..., :-1, :, :]) ** 2, axis=-1) < velfactor
-    return np.concatenate([c, c[..., -1:, :]], axis=-2)
-
-
-def facing_yaw(grot_root: np.ndarray) -> np.ndarray:
-    """The yaw quaternions (about +Y) taking +X onto each root's facing direction: the
-    root's global rotation applied to local +Y, projected on XZ."""
-    fwd = quat.rotate(grot_root, np.array([0.0, 1.0, 0.0])) * np.array([1.0, 0.0, 1.0])
-    fwd = fwd / (np.linalg.norm(fwd, axis=-1, keepdims=True) + 1e-8)
-    yrot = quat.between(np.array([1.0, 0.0, 0.0]), fwd)
-    # Facing exactly -X: quat.between picks an arbitrary axis; the yaw is pi about +Y.
-    unit_x = fwd[..., 0] / np.maximum(np.linalg.norm(fwd, axis=-1), 1e-12)
-    opposite = (1.0 + unit_x) < 1e-9
-    if np.any(opposite):
-        yrot = np.where(opposite[..., None], np.array([0.0, 0.0, 1.0, 0.0]), yrot)
-    return yrot
 
 
 def canonicalize(rot: np.ndarray, lpos: np.ndarray, parents, facing_frame: int = FACING_FRAME):

@@ -340,7 +340,7 @@ class Trainer:
             return terms, fake, real
         total = (cfg.w_quat * terms["quat"] * self.loss_scale["quat"] + cfg.w_root * terms["root"] * self.loss_scale["root"]
                  + cfg.w_pos * terms["pos"] * self.loss_scale["pos"] + cfg.w_contact * terms["contact"] * self.loss_scale["contact"])
-        log = {k: float(v) for k, v in terms.items()}
+        log = {k: float(v.detach()) for k, v in terms.items()}
         if cfg.adversarial:
             # the generator's adversarial term goes through the plain module: critic
             # gradients from this pass are discarded before the critic step
