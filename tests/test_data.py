@@ -234,7 +234,7 @@ def test_cache_is_reused_invalidated_and_versioned(tmp_path, monkeypatch, capsys
     os.utime(d / "walk1_subject5.bvh", ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
     data.load_windows(d, "lafan1", "test", cache_dir=cache, progress=False)
     assert calls == [1] and len(list(cache.glob("*.npz"))) == 2
-    # A cache written with another feature layout is not used: it is rebuilt.
+    # A cache written with another feature layout is refused with a clear error and left alone.
     path = max(cache.glob("*.npz"), key=lambda p: p.stat().st_mtime_ns)
     with np.load(path) as z:
         arrays = {k: z[k] for k in z.files}
@@ -244,8 +244,8 @@ def test_cache_is_reused_invalidated_and_versioned(tmp_path, monkeypatch, capsys
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     path.write_bytes(buf.getvalue())
-    data.load_windows(d, "lafan1", "test", cache_dir=cache, progress=False)
-    assert calls == [1, 1]
-    assert "feature layout" in capsys.readouterr().err
+    with pytest.raises(InputError, match="feature layout"):
+        data.load_windows(d, "lafan1", "test", cache_dir=cache, progress=False)
+    assert calls == [1]
     with np.load(path) as z:
-        assert json.loads(str(z["meta"]))["layout_version"] == data.FEATURE_LAYOUT_VERSION
+        assert json.loads(str(z["meta"]))["layout_version"] == data.FEATURE_LAYOUT_VERSION + 100

@@ -298,10 +298,11 @@ def _read_cache(path: Path, keys=None) -> dict | None:
         with np.load(path, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             if meta.get("layout_version") != FEATURE_LAYOUT_VERSION:
-                print(f"note: {path} has feature layout {meta.get('layout_version')}, this code "
-                      f"{FEATURE_LAYOUT_VERSION}; rebuilding", file=sys.stderr)
-                return None
+                raise InputError(f"{path}: window cache has feature layout {meta.get('layout_version')}, this code "
+                                 f"expects {FEATURE_LAYOUT_VERSION}; delete the file (it is rebuilt) or pass another --cache")
             return {k: z[k] for k in (z.files if keys is None else keys)}
+    except InputError:
+        raise
     except (OSError, ValueError, KeyError, EOFError) as e:
         print(f"note: unreadable window cache {path} ({e}); rebuilding", file=sys.stderr)
         return None
