@@ -233,6 +233,7 @@ class Trainer:
     def build(self, stats=None):
         cfg = self.cfg
         mcfg = ModelConfig.from_dict(cfg.model)
+        torch.manual_seed(cfg.seed)          # the same initial weights on every rank and every run
         if stats is None:
             stats = compute_stats(*self.np_data, max_offset=cfg.trans_max)
         self.gen = Generator(mcfg, self.skel.offsets, self.skel.parents, stats).to(self.device)
@@ -346,7 +347,7 @@ class Trainer:
             # gradients from this pass are discarded before the critic step
             gen_adv = 0.5 * ((self.critics(self.critic_inputs(fake)) - 1.0) ** 2).mean(1).sum()
             total = total + cfg.w_adv * gen_adv * self.loss_scale.get("gen", 1.0)
-            log["gen"] = float(gen_adv)
+            log["gen"] = float(gen_adv.detach())
         self.opt_g.zero_grad(set_to_none=True)
         total.backward()
         self.opt_g.step()
@@ -357,8 +358,8 @@ class Trainer:
             self.opt_d.zero_grad(set_to_none=True)
             disc.backward()
             self.opt_d.step()
-            log["disc"] = float(disc)
-        log["total"] = float(total)
+            log["disc"] = float(disc.detach())
+        log["total"] = float(total.detach())
         return log, None, None
 
     def calibrate_scales(self, n: int = 8) -> None:
@@ -447,7 +448,7 @@ def parse_args(argv):
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, help="folder of LaFAN1-skeleton BVH files")
     ap.add_argument("--split", default=d.split, choices=["bandai", "lafan1"])
-    ap.add_argument("--run", required=True, help="run directory (resumed when it holds a checkpoint)")
+    ap.add_argument("--run-dir", "--run", dest="run", required=True, help="run directory (resumed when it holds a checkpoint)")
     ap.add_argument("--cache", default="", help="window cache directory")
     ap.add_argument("--init", default="", help="start from this checkpoint's generator weights (fresh optimiser)")
     for f in fields(TrainConfig):
