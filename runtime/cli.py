@@ -128,11 +128,14 @@ def cmd_fill(a) -> int:
     ib = Inbetweener(a.model)
     variations = max(int(a.variations or 1), 1)
     results = []
-    for k in range(variations):
-        seed = None if a.seed is None and variations == 1 else (a.seed or 0) + k
-        sigma = a.sigma if (a.sigma or variations == 1) else 0.5
-        filled, report = ib.fill(lafan, sigma=sigma, seed=seed, blend=not a.no_blend, foot_ik=not a.no_foot_ik)
-        results.append((_back(filled, rm, clip), report))
+    from usdinbetween.interchange.progress import Progress
+    with Progress(len(gaps) * variations, "fill") as bar:
+        for k in range(variations):
+            seed = None if a.seed is None and variations == 1 else (a.seed or 0) + k
+            sigma = a.sigma if (a.sigma or variations == 1) else 0.5
+            filled, report = ib.fill(lafan, sigma=sigma, seed=seed, blend=not a.no_blend, foot_ik=not a.no_foot_ik,
+                                     progress=bar)
+            results.append((_back(filled, rm, clip), report))
     template = a.file if Path(a.file).suffix.lower() in (".usda", ".usdc", ".usd", ".usdz", ".gltf", ".glb") else None
     if template and Path(template).suffix.lower()[:4] != out_path.suffix.lower()[:4] and not (
             {Path(template).suffix.lower(), out_path.suffix.lower()} <= {".gltf", ".glb"}):

@@ -202,11 +202,13 @@ class Inbetweener:
                                        pred.rot, pred.root, self.blend_frames)
         return rot, root, con, (pred.rot, pred.root)
 
-    def fill(self, clip, sigma: float = 0.0, seed=None, blend: bool = True, foot_ik: bool = True):
+    def fill(self, clip, sigma: float = 0.0, seed=None, blend: bool = True, foot_ik: bool = True, progress=None):
         """Fill every gap of a LaFAN1 ``clip`` (30 fps), in series. Returns ``(clip, report)``:
         a new clip whose key frames are exactly the input's and every other frame generated
         (or held, outside the first and last key), and a :class:`FillReport`. ``sigma`` /
-        ``seed``: target noise (one draw per gap from a generator seeded with ``seed``)."""
+        ``seed``: target noise (one draw per gap from a generator seeded with ``seed``).
+        ``progress``: an object with ``update(k)`` (e.g. interchange.progress.Progress),
+        advanced once per gap."""
         st = self.stepper
         check_lafan1_clip(clip, st.fps)
         keys = np.asarray(clip.keys, dtype=bool)
@@ -280,6 +282,8 @@ class Inbetweener:
             dp1, dr1 = _motion(rot[b - 1:b + 1], pos[b - 1:b + 1], parents)
             gr.junction_pos_cm, gr.junction_rot_deg = float(dp1[-1]), float(dr1[-1])
             report.gaps.append(gr)
+            if progress is not None:
+                progress.update(1)
         # outside the first / last key: hold
         first, last = int(kidx[0]), int(kidx[-1])
         if first > 0:
