@@ -32,9 +32,24 @@ LICENSE = ("CC BY-NC 4.0, inherited from the Bandai Namco Research Motion Datase
 
 
 class StepModule(torch.nn.Module):
+    """One generator step for export. The LSTM cell runs as a one-step ``nn.LSTM`` with
+    the same weights, so the graph holds a single ONNX LSTM node (onnxruntime's fused
+    kernel) instead of a dozen small ops."""
+
     def __init__(self, gen: Generator):
         super().__init__()
         self.gen = gen
+        cell = gen.lstm
+        self.seq = torch.nn.LSTM(cell.input_size, cell.hidden_size, num_layers=1)
+        with torch.no_grad():
+            for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
+                getattr(self.seq, name + "_l0").copy_(getattr(cell, name))
+        seq = self.seq
+
+        def lstm_step(x, h, c):
+            _, (h1, c1) = seq(x.unsqueeze(0), (h.unsqueeze(0), c.unsqueeze(0)))
+            return h1[0], c1[0]
+        gen.lstm_step = lstm_step
 
     def forward(self, rot, root, prev_root, contacts, target_rot, target_root, tta, noise, h, c):
         q, r, ct, h, c, _ = self.gen.step(rot, root, prev_root, contacts, target_rot, target_root, tta, noise, h, c)
@@ -89,9 +104,12 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17) -> None:
     fd, tmp = tempfile.mkstemp(suffix=".onnx", dir=path.parent if str(path.parent) else ".")
     os.close(fd)
     try:
-        with torch.no_grad():
-            torch.onnx.export(StepModule(gen), args, tmp, input_names=INPUTS, output_names=OUTPUTS,
-                              dynamic_axes=dyn, opset_version=opset, dynamo=False)
+        try:
+            with torch.no_grad():
+                torch.onnx.export(StepModule(gen), args, tmp, input_names=INPUTS, output_names=OUTPUTS,
+                                  dynamic_axes=dyn, opset_version=opset, dynamo=False)
+        finally:
+            gen.__dict__.pop("lstm_step", None)   # the generator steps with its own cell again
         m = onnx.load(tmp)
         del m.metadata_props[:]
         for k, v in {"usdinbetween": json.dumps(meta), "license": meta["license"]}.items():
@@ -100,6 +118,9 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17) -> None:
         m.producer_name = "usdinbetween"
         onnx.checker.check_model(m)
         onnx.save(m, tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

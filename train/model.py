@@ -144,6 +144,9 @@ class Generator(nn.Module):
         z = torch.zeros(batch, self.cfg.hidden, device=device or self.offsets.device)
         return z, z.clone()
 
+    def lstm_step(self, x, h, c):
+        return self.lstm(x, (h, c))
+
     def features(self, rot, root, prev_root, contacts, target_rot, target_root):
         B = rot.shape[0]
         q = rot.reshape(B, NJ * 4)
@@ -170,7 +173,7 @@ class Generator(nn.Module):
         ot = torch.cat([ho, ht], dim=-1)
         if self.cfg.use_noise:
             ot = ot + noise_lambda(tta, self.cfg.noise_full, self.cfg.noise_zero).unsqueeze(-1) * noise
-        h, c = self.lstm(torch.cat([hs, ot], dim=-1), (h, c))
+        h, c = self.lstm_step(torch.cat([hs, ot], dim=-1), h, c)
         out = self.decoder(h)
         d = out[:, :NJ * 4 + 3]
         if self.cfg.zscore:

@@ -16,6 +16,22 @@ from usdinbetween.runtime.stepper import Stepper
 from .model import Generator, ModelConfig
 
 
+def _lstm_node_weights(m, inits) -> dict:
+    """The LSTMCell parameters (``gen.lstm.*``, torch gate order i, f, g, o) from the
+    exported graph's ONNX LSTM node (W, R, B in gate order i, o, f, c)."""
+    node = next((n for n in m.graph.node if n.op_type == "LSTM"), None)
+    if node is None:
+        return {}
+    W, R = inits[node.input[1]][0], inits[node.input[2]][0]
+    H = R.shape[1]
+    order = np.concatenate([np.arange(0, H), np.arange(2 * H, 3 * H), np.arange(3 * H, 4 * H), np.arange(H, 2 * H)])
+    out = {"gen.lstm.weight_ih": W[order], "gen.lstm.weight_hh": R[order]}
+    if len(node.input) > 3 and node.input[3]:
+        B = inits[node.input[3]][0]
+        out["gen.lstm.bias_ih"], out["gen.lstm.bias_hh"] = B[:4 * H][order], B[4 * H:][order]
+    return out
+
+
 def torch_generator(st: Stepper, checkpoint=None):
     """The PyTorch generator of the ONNX model behind ``st``."""
     if checkpoint:
@@ -35,6 +51,7 @@ def torch_generator(st: Stepper, checkpoint=None):
                              "pass --checkpoint instead") from None
         m = onnx.load(str(st.path))
         inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
+        inits.update(_lstm_node_weights(m, inits))
         cfg = ModelConfig.from_dict(st.meta["model_config"])
         gen = Generator(cfg, st.skeleton.offsets, st.skeleton.parents)
         sd = gen.state_dict()
