@@ -144,3 +144,25 @@ def test_disk_full_while_writing_keeps_previous_file(tmp_path, model, monkeypatc
     assert "No space left" in err and err.count("\n") == 1
     assert out.read_text() == "previous"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["stage.inbetween.usda", "stage.usda"]
+
+
+def test_transition_between_two_clips(tmp_path, model):
+    from usdinbetween.interchange.bvh import write_bvh
+    walk = read_bvh(WALK)
+    a, b = tmp_path / "a.bvh", tmp_path / "b.bvh"
+    write_bvh(walk.slice(0, 80), a)
+    write_bvh(walk.slice(120, 200), b)
+    out = tmp_path / "ab.bvh"
+    assert main(["transition", str(a), str(b), "--frames", "30", "-o", str(out)]) == 0
+    ab = read_bvh(out)
+    assert ab.num_frames == 80 + 30 + 80
+    # clip A is kept exactly, the transition leaves A's last frame and lands on B's (moved) first frame
+    assert np.abs(np.abs(quat.dot(ab.rotations[:80], walk.rotations[:80])) - 1).max() < 1e-5
+    _, p = clip_fk(ab)
+    _, pw = clip_fk(walk)
+    fastest = np.linalg.norm(np.diff(pw, axis=0), axis=-1).max()      # fastest joint of the capture, cm/frame
+    step = np.linalg.norm(np.diff(p[75:115], axis=0), axis=-1).max()
+    assert np.isfinite(p).all() and step < 1.5 * fastest
+    only = tmp_path / "only.bvh"
+    assert main(["transition", str(a), str(b), "--frames", "30", "-o", str(only), "--only-transition"]) == 0
+    assert read_bvh(only).num_frames == 32
