@@ -84,3 +84,16 @@ class Clip:
     def unrolled(self) -> "Clip":
         """A copy with hemisphere-continuous quaternions over time."""
         return self.copy(rotations=quat.unroll(quat.normalize(self.rotations), axis=0))
+
+
+def clips_to_write(clip: Clip, variations=None) -> list[Clip]:
+    """The clips a writer writes: ``variations`` (all on ``clip``'s skeleton) or ``clip``,
+    each checked for non-finite values."""
+    clips = list(variations) if variations else [clip]
+    for k, c in enumerate(clips):
+        if not isinstance(c, Clip):
+            raise InputError(f"variation {k} is not a Clip")
+        if not c.skeleton.same_topology(clip.skeleton):
+            raise InputError(f"variation {k} ({c.name or c.source}) has a different skeleton from the clip")
+        c.check_finite()
+    return clips

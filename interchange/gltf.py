@@ -64,7 +64,7 @@ from pathlib import Path
 import numpy as np
 
 from . import quat
-from .clip import Clip
+from .clip import Clip, clips_to_write
 from .errors import InputError
 from .fileio import atomic_open, check_not_input
 from .kinematics import fk
@@ -634,7 +634,6 @@ def read_gltf(path, animation=None, fps: float | None = None) -> Clip:
         return np.where(np.abs(x - r) < _ALIGN_TOL, r, x)
 
     T = int(np.rint((all_t[-1] - t0) * fps)) + 1
-    J = len(rig.nodes)
     rot = np.repeat(rig.rest_q[None], T, axis=0)
     pos = np.repeat(rig.rest_t[None], T, axis=0)
     for j, prop, t, out, interp in chans:
@@ -864,7 +863,7 @@ def _standalone(clip: Clip) -> tuple[dict, _Blob, list[int]]:
 def _add_animation(g: dict, blob: _Blob, clip: Clip, name: str, nodes: list[int], fq, ft_cm, fs,
                    time_offset: float) -> None:
     rot, pos = _node_space(clip, fq, ft_cm, fs)
-    T, J = clip.num_frames, len(nodes)
+    T = clip.num_frames
     times = (time_offset + np.arange(T) / clip.fps).astype(np.float32)
     if T > 1 and not (np.diff(times) > 0).all():
         raise InputError(f"clip {clip.name!r}: {T} frames at {clip.fps} fps do not fit float32 key times")
@@ -922,13 +921,7 @@ def write_gltf(clip: Clip, path, template=None, variations=None, animation_name:
         raise InputError(f"{path}: cannot write glTF with extension {path.suffix!r}; use .gltf or .glb")
     src = clip.source if clip.source and Path(clip.source).exists() else None
     check_not_input(path, template, src)
-    clips = list(variations) if variations else [clip]
-    for k, c in enumerate(clips):
-        if not isinstance(c, Clip):
-            raise InputError(f"variation {k} is not a Clip")
-        if not c.skeleton.same_topology(clip.skeleton):
-            raise InputError(f"variation {k} ({c.name or c.source}) has a different skeleton from the clip")
-        c.check_finite()
+    clips = clips_to_write(clip, variations)
     same_file = template is not None and clip.meta.get("format") == "gltf" and \
         clip.meta.get("path") == str(Path(template).resolve())
     time_offset = float(clip.meta.get("time_offset", 0.0)) if same_file else 0.0

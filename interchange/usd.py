@@ -66,7 +66,7 @@ from pathlib import Path
 import numpy as np
 
 from . import quat
-from .clip import Clip
+from .clip import Clip, clips_to_write
 from .errors import InputError
 from .fileio import atomic_path, check_not_input
 from .skeleton import Skeleton
@@ -502,17 +502,6 @@ def _to_file_space(clip: Clip, fq, ft, fs, synthetic: bool):
     return rot, pos
 
 
-def _check_clips(clip: Clip, variations) -> list[Clip]:
-    clips = list(variations) if variations else [clip]
-    for k, c in enumerate(clips):
-        if not isinstance(c, Clip):
-            raise InputError(f"variation {k} is not a Clip")
-        if not c.skeleton.same_topology(clip.skeleton):
-            raise InputError(f"variation {k} ({c.name or c.source}) has a different skeleton from the clip")
-        c.check_finite()
-    return clips
-
-
 def _author_animation(stage, layer, anim_path, tokens, rot, pos, keys_tc, start):
     """Define a SkelAnimation at ``anim_path`` (in the stage's current edit target) with
     one sample per frame; rot (T, J, 4) w-first, pos (T, J, 3), file units."""
@@ -573,7 +562,7 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
         raise InputError(f"{path}: cannot write USD with extension {ext!r}; use .usda or .usdc{hint}")
     src = clip.source if clip.source and Path(clip.source).exists() else None
     check_not_input(path, template, src)
-    clips = _check_clips(clip, variations)
+    clips = clips_to_write(clip, variations)
     anim_name = base_name = _valid_identifier(animation_name)
     fps = float(clip.fps)
 
