@@ -20,8 +20,7 @@ from usdinbetween.interchange.kinematics import fk
 from usdinbetween.interchange.skeleton import Skeleton
 
 TESTS = Path(__file__).resolve().parent
-ROT_TOL = 1e-5   # radians
-POS_TOL = 1e-4   # cm
+from clipcheck import ROT_TOL, assert_same_clip, rot_error
 
 
 def synthetic_clip(T: int = 24, seed: int = 0) -> Clip:
@@ -38,24 +37,6 @@ def synthetic_clip(T: int = 24, seed: int = 0) -> Clip:
     keys = np.zeros(T, dtype=bool)
     keys[[0, 1, 2, T // 2, T - 2, T - 1]] = True
     return Clip(skel, rot, pos, fps=30.0, keys=keys, name="synthetic")
-
-
-def rot_error(a, b) -> float:
-    d = np.minimum(np.linalg.norm(a - b, axis=-1), np.linalg.norm(a + b, axis=-1))
-    return float((4.0 * np.arcsin(np.clip(d / 2.0, 0.0, 1.0))).max())
-
-
-def assert_same_clip(a: Clip, b: Clip, keys: bool = True):
-    assert a.skeleton.names == b.skeleton.names
-    assert np.array_equal(a.skeleton.parents, b.skeleton.parents)
-    assert a.num_frames == b.num_frames
-    assert a.fps == pytest.approx(b.fps)
-    assert rot_error(a.rotations, b.rotations) < ROT_TOL
-    assert np.abs(a.positions - b.positions).max() < POS_TOL
-    assert np.abs(a.skeleton.offsets - b.skeleton.offsets).max() < POS_TOL
-    assert rot_error(a.skeleton.rest_rotations, b.skeleton.rest_rotations) < ROT_TOL
-    if keys:
-        assert np.array_equal(a.keys, b.keys)
 
 
 def validator_report(path) -> dict:
