@@ -39,6 +39,8 @@ class TrainConfig:
     cache: str = ""
     batch: int = 32
     lr: float = 1e-3
+    lr_decay_it: int = 0               # > 0: from this iteration on, lr x lr_decay (fine-tuning; not in the paper)
+    lr_decay: float = 0.1
     betas: tuple = (0.5, 0.9)
     iterations: int = 200000
     minutes: float = 0.0               # stop after this wall time (0: no limit)
@@ -276,6 +278,16 @@ class Trainer:
         torch.set_rng_state(ck["torch_rng"])
 
     # ------------------------------------------------------------- one batch
+    def current_lr(self) -> float:
+        cfg = self.cfg
+        return cfg.lr * (cfg.lr_decay if cfg.lr_decay_it > 0 and self.it >= cfg.lr_decay_it else 1.0)
+
+    def apply_lr(self) -> None:
+        lr = self.current_lr()
+        for opt in (self.opt_g, self.opt_d):
+            for g in opt.param_groups:
+                g["lr"] = lr
+
     def curriculum_max(self) -> int:
         cfg = self.cfg
         its_per_epoch = max(1, self.n_windows // (cfg.batch * self.world))
@@ -406,6 +418,7 @@ class Trainer:
         self.log(f"generator {param_count(self.gen) / 1e6:.2f} M parameters, LSTM {self.gen.cfg.hidden}; "
                  f"{self.n_windows} windows; device {self.device}; world {self.world}; from iteration {self.it}")
         while self.it < total:
+            self.apply_lr()
             log, _, _ = self.train_step()
             if not all(math.isfinite(v) for v in log.values()):
                 msg = (f"non-finite loss at iteration {self.it} ({log}); the last good checkpoint is "
@@ -476,6 +489,10 @@ def main(argv=None) -> int:
         cfg = TrainConfig.from_dict(ck["config"])
         # budget and iteration limits may change between sittings
         cfg.iterations, cfg.minutes, cfg.data, cfg.cache = a.iterations, a.minutes, a.data, a.cache or cfg.cache
+        cfg.run = str(run)       # the directory resumed from, even if the run was moved or copied
+        # a learning-rate decay may be added when resuming (a fine-tuning phase)
+        if a.lr_decay_it:
+            cfg.lr_decay_it, cfg.lr_decay = a.lr_decay_it, a.lr_decay
     else:
         ck = None
         cfg = TrainConfig(**{f.name: getattr(a, f.name) for f in fields(TrainConfig)
