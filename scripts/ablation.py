@@ -6,7 +6,14 @@ the table (markdown) and JSON go to ``--out``:
     python scripts/ablation.py --data ~/.cache/usdinbetween/bandai-lafan1 --runs ~/runs/ablation \
         --minutes 20 --out train/results/ablation.json
 
-Runs resume when interrupted (each run directory keeps its checkpoint).
+Runs resume when interrupted (each run directory keeps its checkpoint); a variant whose
+run directory already holds ``bench.json`` is not trained again. ``--only`` picks variants
+(by number, 1-4) so that two processes with ``--threads 1`` can share a 2-core machine;
+the table is built from every variant benchmarked so far:
+
+    python scripts/ablation.py ... --threads 1 --only 1,2 &
+    python scripts/ablation.py ... --threads 1 --only 3,4; wait
+    python scripts/ablation.py ...        # nothing left to train: writes the whole table
 """
 from __future__ import annotations
 
@@ -32,22 +39,32 @@ def main():
     ap.add_argument("--cache", default=None)
     ap.add_argument("--minutes", type=float, default=20.0)
     ap.add_argument("--hidden", type=int, default=768)
+    ap.add_argument("--threads", type=int, default=2, help="torch / onnxruntime threads per process")
+    ap.add_argument("--only", default="", help="comma-separated variant numbers (1-4); default all")
     ap.add_argument("--out", default="train/results/ablation.json")
     a = ap.parse_args()
+    only = {int(x) for x in a.only.split(",") if x.strip()} or set(range(1, len(VARIANTS) + 1))
     py = sys.executable
     cache = ["--cache", a.cache] if a.cache else []
     results = {}
-    for name, flags in VARIANTS:
+    for i, (name, flags) in enumerate(VARIANTS, 1):
         run = Path(a.runs) / name.replace(" ", "_").replace("(", "").replace(")", "").replace("+", "plus-")
-        subprocess.run([py, "-m", "usdinbetween.train", "train", "--data", a.data, "--split", a.split, "--run-dir", str(run),
-                        "--minutes", str(a.minutes), "--hidden", str(a.hidden), "--past-min", "1", *cache, *flags], check=True)
-        onnx = run / "model.onnx"
-        subprocess.run([py, "-m", "usdinbetween.train", "export", str(run / "checkpoint.pt"), "-o", str(onnx)], check=True)
         res = run / "bench.json"
-        subprocess.run([py, "-m", "usdinbetween.train", "bench", "--data", a.data, "--split", a.split, "--model", str(onnx),
-                        "--out", str(res), "--no-progress", *cache], check=True)
+        if i in only and not res.exists():
+            subprocess.run([py, "-m", "usdinbetween.train", "train", "--data", a.data, "--split", a.split,
+                            "--run-dir", str(run), "--minutes", str(a.minutes), "--hidden", str(a.hidden),
+                            "--past-min", "1", "--threads", str(a.threads), *cache, *flags], check=True)
+            onnx = run / "model.onnx"
+            subprocess.run([py, "-m", "usdinbetween.train", "export", str(run / "checkpoint.pt"), "-o", str(onnx)],
+                           check=True)
+            subprocess.run([py, "-m", "usdinbetween.train", "bench", "--data", a.data, "--split", a.split,
+                            "--model", str(onnx), "--out", str(res), "--no-progress", "--threads", str(a.threads),
+                            *cache], check=True)
+        if not res.exists():
+            continue
         r = json.loads(res.read_text())
-        results[name] = r["model"]
+        ck = json.loads((run / "config.json").read_text()) if (run / "config.json").exists() else {}
+        results[name] = {**r["model"], "minutes": a.minutes, "threads": ck.get("threads", a.threads)}
         results.setdefault("interp", r["interp"])
     Path(a.out).write_text(json.dumps(results, indent=2))
     lines = ["| variant | L2Q 5/15/30/45 | L2P 5/15/30/45 | NPSS 5/15/30/45 |", "|---|---|---|---|"]

@@ -39,6 +39,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--past", type=int, default=metrics.N_PAST,
                    help="context frames given to the generator: the last N of the 10 (default 10)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--threads", type=int, default=0, help="onnxruntime threads for the model (0: its default)")
     return p
 
 
@@ -47,7 +48,7 @@ def machine() -> str:
             f"Python {platform.python_version()}, numpy {np.__version__}")
 
 
-def load_model_generator(path):
+def load_model_generator(path, threads: int = 0):
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such model file")
@@ -56,7 +57,7 @@ def load_model_generator(path):
     except ImportError as e:
         raise ModelError(f"{path}: cannot evaluate a model: usdinbetween.runtime.inbetween.onnx_generator "
                          f"is not available ({e})") from None
-    return onnx_generator(str(path))
+    return onnx_generator(str(path), threads=threads)
 
 
 def format_table(results: dict, lengths=metrics.LENGTHS) -> str:
@@ -109,12 +110,12 @@ def _out_path(p) -> Path:
 
 
 def run(data_dir, split, out, model=None, plot=None, cache=None, past=metrics.N_PAST,
-        progress=True, log=print) -> dict:
+        progress=True, log=print, threads: int = 0) -> dict:
     if not (1 <= past <= metrics.N_PAST):
         raise InputError(f"--past must be between 1 and {metrics.N_PAST} (got {past})")
     generators = dict(baselines.BASELINES)
     if model:
-        generators["model"] = load_model_generator(model)
+        generators["model"] = load_model_generator(model, threads)
     t0 = time.perf_counter()
     test = data.load_windows(data_dir, split, "test", cache_dir=cache, progress=progress)
     x_mean, x_std, offsets = data.train_stats(data_dir, split, cache_dir=cache, progress=progress)
@@ -158,7 +159,7 @@ def run(data_dir, split, out, model=None, plot=None, cache=None, past=metrics.N_
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     run(args.data, args.split, args.out, model=args.model, plot=args.plot, cache=args.cache,
-        past=args.past, progress=not args.no_progress)
+        past=args.past, progress=not args.no_progress, threads=args.threads)
     return 0
 
 
