@@ -6,8 +6,11 @@ generator in PyTorch eager, in one run:
 - median and p99 latency of one step (ms) and throughput (character-frames per second) for
   batches of 1, 16 and 64 characters. The onnxruntime rows time the public
   ``Stepper.step()`` (the onnxruntime call, the state fed back in place and the pose
-  mapped back to world space); the PyTorch rows time ``Generator.step`` under
-  ``torch.no_grad()`` with the outputs fed back and copied to numpy;
+  mapped back to world space); the PyTorch rows time ``Generator.step`` without
+  autograd, with the outputs fed back and copied to numpy. The two backends are timed in
+  alternating blocks, so that drift in the machine's speed during the run hits both;
+- ``ratios``: onnxruntime's batch-1 median over PyTorch's, and onnxruntime's batch-64
+  throughput over its batch-1 throughput;
 - ``fill_30_ms``: wall time of ``Inbetweener.fill`` on one 30-frame transition (10 context
   keys, blend and foot IK on), end to end, median of a few runs.
 
@@ -78,27 +81,45 @@ def steps_for(batch: int, steps: int) -> int:
     return max(20, int(steps / max(1.0, np.sqrt(batch))))
 
 
-def bench_onnxruntime(st: Stepper, batches, steps: int, warmup: int = 10) -> dict:
+def ort_stepper(st: Stepper, batch: int, n_frames: int):
+    """A zero-argument function that steps a batch of ``batch`` characters once through
+    the public ``Stepper.step()`` (transition of ``n_frames`` frames, sigma 0.5)."""
     rot, root = synthetic_motion(41)
-    out = {}
-    for B in batches:
-        n = steps_for(B, steps)
-        ctx_r = np.repeat(rot[None, :10], B, axis=0)
-        ctx_p = np.repeat(root[None, :10], B, axis=0)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")       # long "transitions": we only time steps
-            h = st.start_batch(ctx_r, ctx_p, np.repeat(rot[None, 40], B, 0), np.repeat(root[None, 40], B, 0),
-                               n + warmup, sigma=0.5, seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")       # long "transitions": we only time steps
+        h = st.start_batch(np.repeat(rot[None, :10], batch, 0), np.repeat(root[None, :10], batch, 0),
+                           np.repeat(rot[None, 40], batch, 0), np.repeat(root[None, 40], batch, 0),
+                           n_frames, sigma=0.5, seed=0)
+    return lambda: st.step(h)
+
+
+def time_interleaved(fns: dict, n: int, rounds: int = 6, warmup: int = 10, settle: int = 3,
+                     pause_s: float = 0.25) -> dict:
+    """Time ``n`` calls of each function, in ``rounds`` alternating blocks, so that a machine
+    whose speed drifts during the run (other load, clock frequency) affects every backend
+    alike. Between blocks the run pauses ``pause_s`` and makes ``settle`` untimed calls:
+    each backend's thread pool spins for a while after its last call, and on a small
+    machine those spinning threads would otherwise slow the next backend down. Returns
+    {name: per-call seconds}."""
+    clock = time.perf_counter
+    for f in fns.values():
         for _ in range(warmup):
-            st.step(h)
-        times = np.empty(n)
-        clock = time.perf_counter
-        for i in range(n):
-            t0 = clock()
-            st.step(h)
-            times[i] = clock() - t0
-        out[f"b{B}"] = step_stats(times, B)
-    return out
+            f()
+    times = {k: [] for k in fns}
+    block = max(1, -(-n // rounds))
+    for r in range(rounds):
+        for k, f in fns.items():
+            m = min(block, n - r * block)
+            if m <= 0:
+                continue
+            time.sleep(pause_s)
+            for _ in range(settle):
+                f()
+            for _ in range(m):
+                t0 = clock()
+                f()
+                times[k].append(clock() - t0)
+    return {k: np.asarray(v) for k, v in times.items()}
 
 
 def bench_fill(st: Stepper, repeats: int = 5) -> float:
@@ -117,6 +138,17 @@ def bench_fill(st: Stepper, repeats: int = 5) -> float:
     return round(float(np.median(t)) * 1e3, 3)
 
 
+def ratios(res: dict) -> dict:
+    """The two numbers the runtime is judged by, from one run."""
+    out = {}
+    o, t = res.get("onnxruntime", {}), res.get("torch", {})
+    if "b1" in o and "b1" in t:
+        out["b1_median_onnxruntime_over_torch"] = round(o["b1"]["median_ms"] / t["b1"]["median_ms"], 3)
+    if "b1" in o and "b64" in o:
+        out["b64_over_b1_frames_per_s"] = round(o["b64"]["frames_per_s"] / o["b1"]["frames_per_s"], 2)
+    return out
+
+
 def format_table(res: dict) -> str:
     lines = [f"{'backend':<12} {'batch':>5} {'median ms':>10} {'p99 ms':>9} {'frames/s':>11}"]
     for backend in ("onnxruntime", "torch"):
@@ -128,27 +160,41 @@ def format_table(res: dict) -> str:
             lines.append(f"{backend:<12} {k[1:]:>5} {v['median_ms']:>10.3f} {v['p99_ms']:>9.3f} "
                          f"{v['frames_per_s']:>11.0f}")
     lines.append(f"fill one 30-frame transition (blend + foot IK): {res['fill_30_ms']:.1f} ms")
+    for k, v in res.get("ratios", {}).items():
+        lines.append(f"{k}: {v}")
     return "\n".join(lines)
 
 
-def run(model=None, out=None, checkpoint=None, threads: int = 1, steps: int = 300, batches=BATCHES,
-        torch_row: bool = True, log=print) -> dict:
+def run(model=None, out=None, checkpoint=None, threads: int = 2, steps: int = 300, batches=BATCHES,
+        torch_row: bool = True, log=print, pause_s: float = 0.25) -> dict:
     st = Stepper(model, threads=threads)
-    res = {"onnxruntime": bench_onnxruntime(st, batches, steps)}
-    torch_note = None
+    torch_note, torch_step, source = None, None, None
     if torch_row:
         import importlib.util
-        have_torch = importlib.util.find_spec("torch") is not None
-        if not have_torch:
+        if importlib.util.find_spec("torch") is None:
             torch_note = "PyTorch is not installed"
         else:
             # the PyTorch row lives in train/ (the only place that imports torch)
-            from usdinbetween.train.torch_bench import bench_torch, torch_generator
+            from usdinbetween.train.torch_bench import torch_generator, torch_stepper
             gen, source = torch_generator(st, checkpoint)
-            res["torch"] = bench_torch(gen, st, batches, steps, threads)
-            res["torch"]["source"] = source
+            torch_step = lambda B, n: torch_stepper(gen, st, B, n, threads)  # noqa: E731
     else:
         torch_note = "skipped (--no-torch)"
+    res = {"onnxruntime": {}}
+    if torch_step:
+        res["torch"] = {}
+    warmup = 10
+    for B in batches:
+        n = steps_for(B, steps)
+        frames = n + warmup + 6 * 3 + 1        # timed, warm-up and settling steps
+        fns = {"onnxruntime": ort_stepper(st, B, frames)}
+        if torch_step:
+            fns["torch"] = torch_step(B, frames)
+        for k, t in time_interleaved(fns, n, warmup=warmup, pause_s=pause_s).items():
+            res[k][f"b{B}"] = step_stats(t, B)
+    if torch_step:
+        res["torch"]["source"] = source
+    res["ratios"] = ratios(res)
     res["fill_30_ms"] = bench_fill(st)
     res["model"] = str(st.path)
     res["machine"] = machine(threads)
@@ -173,10 +219,12 @@ def main(argv=None) -> int:
     p.add_argument("--model", help="ONNX model (default: the installed runtime/models/default.onnx)")
     p.add_argument("--checkpoint", help="training checkpoint for the PyTorch row (default: rebuilt from the ONNX file)")
     p.add_argument("--out", help="JSON file to write")
-    p.add_argument("--threads", type=int, default=1, help="intra-op threads for both backends (default 1)")
+    p.add_argument("--threads", type=int, default=2, help="intra-op threads for both backends (default 2)")
     p.add_argument("--steps", type=int, default=300, help="timed steps at batch 1 (fewer for larger batches)")
     p.add_argument("--batches", default=",".join(map(str, BATCHES)), help="comma-separated batch sizes")
     p.add_argument("--no-torch", action="store_true", help="skip the PyTorch row")
+    p.add_argument("--pause-ms", type=float, default=250.0,
+                   help="pause between timed blocks, so the other backend's spinning threads go idle (default 250)")
     a = p.parse_args(argv)
     try:
         batches = tuple(int(x) for x in a.batches.split(",") if x.strip())
@@ -186,7 +234,7 @@ def main(argv=None) -> int:
         print(f"error: --batches must be positive integers, got {a.batches!r}", file=sys.stderr)
         return 2
     try:
-        run(a.model, a.out, a.checkpoint, a.threads, a.steps, batches, not a.no_torch)
+        run(a.model, a.out, a.checkpoint, a.threads, a.steps, batches, not a.no_torch, pause_s=a.pause_ms / 1e3)
     except UsdInbetweenError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

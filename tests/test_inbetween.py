@@ -304,16 +304,18 @@ def test_runtime_bench_writes_perf_json(tiny_model, tmp_path, capsys):
     from usdinbetween.runtime import bench
     out = tmp_path / "perf.json"
     assert bench.main(["--model", str(tiny_model.path), "--out", str(out), "--steps", "20",
-                       "--batches", "1,4"]) == 0
+                       "--batches", "1,4", "--pause-ms", "0"]) == 0
     res = json.loads(out.read_text())
     for backend in ("onnxruntime", "torch"):
         for b in ("b1", "b4"):
             assert set(res[backend][b]) == {"median_ms", "p99_ms", "frames_per_s"}
     assert res["torch"]["source"] == "rebuilt from the ONNX initializers"
+    assert res["ratios"]["b1_median_onnxruntime_over_torch"] == pytest.approx(
+        res["onnxruntime"]["b1"]["median_ms"] / res["torch"]["b1"]["median_ms"], rel=1e-2)
     assert res["fill_30_ms"] > 0 and res["model"] and res["machine"]
     assert "onnxruntime" in capsys.readouterr().out
     assert bench.main(["--model", str(tiny_model.path), "--checkpoint", str(tiny_model.checkpoint),
-                       "--out", str(out), "--steps", "20", "--batches", "1"]) == 0
+                       "--out", str(out), "--steps", "20", "--batches", "1", "--pause-ms", "0"]) == 0
     assert json.loads(out.read_text())["torch"]["source"].startswith("checkpoint")
 
 

@@ -3,14 +3,13 @@ the same generator stepped in torch, rebuilt from the ONNX initializers or loade
 checkpoint and checked against onnxruntime before it is timed."""
 from __future__ import annotations
 
-import time
 import warnings
 
 import numpy as np
 import torch
 
 from usdinbetween.interchange.errors import InputError, ModelError
-from usdinbetween.runtime.bench import step_stats, steps_for, synthetic_motion
+from usdinbetween.runtime.bench import synthetic_motion
 from usdinbetween.runtime.stepper import Stepper
 
 from .model import Generator, ModelConfig
@@ -85,31 +84,27 @@ def torch_generator(st: Stepper, checkpoint=None):
     return gen, source
 
 
-def bench_torch(gen, st: Stepper, batches, steps: int, threads: int, warmup: int = 10) -> dict:
+def torch_stepper(gen, st: Stepper, batch: int, n_frames: int, threads: int):
+    """A zero-argument function that steps ``batch`` characters once with ``Generator.step``
+    (no autograd), feeding the outputs back and copying the pose to numpy (the
+    counterpart of ``Stepper.step``, which also maps the pose to world space)."""
     torch.set_num_threads(max(1, threads))
     rot, root = synthetic_motion(41)
-    out = {}
-    for B in batches:
-        n = steps_for(B, steps)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            h = st.start_batch(np.repeat(rot[None, :10], B, 0), np.repeat(root[None, :10], B, 0),
-                               np.repeat(rot[None, 40], B, 0), np.repeat(root[None, 40], B, 0), 500, sigma=0.5,
-                               seed=0)
-        s = st.save(h)
-        x = {k: torch.from_numpy(np.array(s[k])) for k in ("rot", "root", "prev_root", "contacts", "target_rot",
-                                                         "target_root", "tta", "noise", "h", "c")}
-        times = np.empty(n)
-        clock = time.perf_counter
-        with torch.no_grad():
-            for i in range(warmup + n):
-                t0 = clock()
-                q, r, ct, hh, cc, _ = gen.step(x["rot"], x["root"], x["prev_root"], x["contacts"], x["target_rot"],
-                                               x["target_root"], x["tta"], x["noise"], x["h"], x["c"])
-                x["prev_root"], x["root"], x["rot"], x["contacts"], x["h"], x["c"] = x["root"], r, q, ct, hh, cc
-                x["tta"] = x["tta"] - 1.0
-                q.numpy().copy(), r.numpy().copy(), ct.numpy().copy()
-                if i >= warmup:
-                    times[i - warmup] = clock() - t0
-        out[f"b{B}"] = step_stats(times, B)
-    return out
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        h = st.start_batch(np.repeat(rot[None, :10], batch, 0), np.repeat(root[None, :10], batch, 0),
+                           np.repeat(rot[None, 40], batch, 0), np.repeat(root[None, 40], batch, 0), n_frames,
+                           sigma=0.5, seed=0)
+    s = st.save(h)
+    x = {k: torch.from_numpy(np.array(s[k])) for k in ("rot", "root", "prev_root", "contacts", "target_rot",
+                                                     "target_root", "tta", "noise", "h", "c")}
+
+    gen.requires_grad_(False)      # no autograd graph, as under no_grad, without a context per call
+
+    def step():
+        q, r, ct, hh, cc, _ = gen.step(x["rot"], x["root"], x["prev_root"], x["contacts"], x["target_rot"],
+                                       x["target_root"], x["tta"], x["noise"], x["h"], x["c"])
+        x["prev_root"], x["root"], x["rot"], x["contacts"], x["h"], x["c"] = x["root"], r, q, ct, hh, cc
+        x["tta"] = x["tta"] - 1.0
+        return q.numpy().copy(), r.numpy().copy(), ct.numpy().copy()
+    return step
