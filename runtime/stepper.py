@@ -204,7 +204,9 @@ class Handle:
 class Stepper:
     """An ONNX generator behind a per-frame API. ``model_path`` None: the installed default
     model (``runtime/models/default.onnx``). ``threads``: onnxruntime intra-op threads
-    (default 1, the best latency for one character; more help big batches)."""
+    (default 1, which leaves the host application's other cores alone; on the 2-core
+    benchmark machine 2 threads cut the batch-1 step by about 40 % and help big batches;
+    0: onnxruntime's default)."""
 
     def __init__(self, model_path=None, threads: int | None = None, providers=None):
         import onnxruntime as ort

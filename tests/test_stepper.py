@@ -425,3 +425,47 @@ def test_engine_slots_like_the_readme(tiny_onnx, make_motion):
     assert not one.batched and one.done
     with pytest.raises(InputError):
         st.assign(batch, 7, one)
+
+
+# ------------------------------------------------------------------ export variants
+
+def test_clip_plu_is_the_papers_plu():
+    torch = pytest.importorskip("torch")
+    from usdinbetween.train.export import ClipPLU
+    from usdinbetween.train.model import PLU
+    x = torch.tensor([-3.0, -1.0, -0.25, 0.0, 0.5, 1.0, 2.0])
+    # by hand, alpha 0.1, c 1: x inside [-1, 1], 0.1 x -/+ 0.9 outside
+    want = torch.tensor([-1.2, -1.0, -0.25, 0.0, 0.5, 1.0, 1.1])
+    torch.testing.assert_close(PLU()(x), want)
+    torch.testing.assert_close(ClipPLU(PLU())(x), want)
+    y = torch.linspace(-8, 8, 1001)
+    torch.testing.assert_close(ClipPLU(PLU())(y), PLU()(y), atol=1e-6, rtol=0)
+
+
+def test_int8_lstm_export_stays_close_and_has_a_torch_twin(tiny_model, make_motion, tmp_path):
+    pytest.importorskip("torch")
+    import onnx
+    from usdinbetween.train.export import INT8_LSTM, export_onnx, metadata
+    from usdinbetween.train.torch_bench import torch_generator
+    import warnings
+    path = tmp_path / "tiny-int8.onnx"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")             # the TorchScript exporter's notices
+        export_onnx(tiny_model.generator, path, metadata(tiny_model.generator, extra={"weights": INT8_LSTM}),
+                    int8_lstm=True)
+    ops = {n.op_type for n in onnx.load(str(path)).graph.node}
+    assert "DynamicQuantizeLSTM" in ops and "LSTM" not in ops
+    P, L = 10, 20
+    rot, root = canonical_window(make_motion, P + L + 1, P, seed=4)
+    out = {}
+    for name, p in (("fp32", tiny_model.path), ("int8", path)):
+        st = Stepper(p)
+        h = st.start(rot[:P], root[:P], rot[-1], root[-1], L)
+        out[name] = st.generate(h)
+    err = np.abs(out["int8"][0] - out["fp32"][0]).max()
+    assert 0 < err < 2e-2, err                      # quantised, and still the same motion
+    assert np.abs(out["int8"][1] - out["fp32"][1]).max() < 0.5      # root, cm
+    st8 = Stepper(path)
+    assert st8.meta["weights"] == INT8_LSTM
+    gen, source = torch_generator(st8)              # checked against onnxruntime inside
+    assert "int8" in source

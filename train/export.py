@@ -11,6 +11,7 @@ context frame, centimetres, Y up, 30 fps.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import sys
@@ -22,7 +23,7 @@ import torch
 from usdinbetween.interchange.errors import InputError
 from usdinbetween.interchange.skeleton import lafan1
 
-from .model import FEATURE_LAYOUT_VERSION, Generator, ModelConfig
+from .model import FEATURE_LAYOUT_VERSION, PLU, Generator, ModelConfig
 
 CONTRACT_VERSION = 1
 INPUTS = ["rot", "root", "prev_root", "contacts", "target_rot", "target_root", "tta", "noise", "h", "c"]
@@ -31,13 +32,32 @@ LICENSE = ("CC BY-NC 4.0, inherited from the Bandai Namco Research Motion Datase
            "arXiv:2306.08861): non-commercial use only, with credit")
 
 
+class ClipPLU(torch.nn.Module):
+    """PLU written as ``alpha * x + (1 - alpha) * clip(x, -c, c)``: the same function as
+    :class:`PLU` (equal up to float rounding) in 4 graph nodes instead of 8, which matters
+    at batch 1 where a step is dominated by per-node overhead besides the LSTM."""
+
+    def __init__(self, plu: PLU):
+        super().__init__()
+        self.alpha, self.c = plu.alpha, plu.c
+
+    def forward(self, x):
+        return self.alpha * x + (1.0 - self.alpha) * torch.clamp(x, -self.c, self.c)
+
+
 class StepModule(torch.nn.Module):
-    """One generator step for export. The LSTM cell runs as a one-step ``nn.LSTM`` with
-    the same weights, so the graph holds a single ONNX LSTM node (onnxruntime's fused
-    kernel) instead of a dozen small ops."""
+    """One generator step for export, on a copy of the generator. The LSTM cell runs as a
+    one-step ``nn.LSTM`` with the same weights, so the graph holds a single ONNX LSTM node
+    (onnxruntime's fused kernel) instead of a dozen small ops, and each PLU becomes
+    :class:`ClipPLU`. Parameter names are unchanged."""
 
     def __init__(self, gen: Generator):
         super().__init__()
+        gen = copy.deepcopy(gen)
+        for mod in list(gen.modules()):
+            for name, child in list(mod.named_children()):
+                if isinstance(child, PLU):
+                    setattr(mod, name, ClipPLU(child))
         self.gen = gen
         cell = gen.lstm
         self.seq = torch.nn.LSTM(cell.input_size, cell.hidden_size, num_layers=1)
@@ -91,7 +111,21 @@ def metadata(gen: Generator, ck: dict | None = None, extra: dict | None = None) 
     return meta
 
 
-def export_onnx(gen: Generator, path, meta: dict, opset: int = 17) -> None:
+INT8_LSTM = "int8 LSTM weights (per-tensor symmetric, onnxruntime DynamicQuantizeLSTM); the rest float32"
+
+
+def quantize_lstm(src, dst) -> None:
+    """Rewrite the graph's LSTM node with int8 weights (``DynamicQuantizeLSTM``). The LSTM
+    holds about 80 % of the weights, and at batch 1 a step is bound by reading them."""
+    import logging
+
+    from onnxruntime.quantization import QuantType, quantize_dynamic
+    logging.getLogger().setLevel(logging.ERROR)      # its "run pre-processing first" advice
+    quantize_dynamic(str(src), str(dst), weight_type=QuantType.QInt8, op_types_to_quantize=["LSTM"],
+                     per_channel=False)
+
+
+def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bool = False) -> None:
     import onnx
     gen = gen.eval()
     B, H = 2, gen.cfg.hidden
@@ -104,12 +138,9 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17) -> None:
     fd, tmp = tempfile.mkstemp(suffix=".onnx", dir=path.parent if str(path.parent) else ".")
     os.close(fd)
     try:
-        try:
-            with torch.no_grad():
-                torch.onnx.export(StepModule(gen), args, tmp, input_names=INPUTS, output_names=OUTPUTS,
-                                  dynamic_axes=dyn, opset_version=opset, dynamo=False)
-        finally:
-            gen.__dict__.pop("lstm_step", None)   # the generator steps with its own cell again
+        with torch.no_grad():
+            torch.onnx.export(StepModule(gen), args, tmp, input_names=INPUTS, output_names=OUTPUTS,
+                              dynamic_axes=dyn, opset_version=opset, dynamo=False)
         m = onnx.load(tmp)
         del m.metadata_props[:]
         for k, v in {"usdinbetween": json.dumps(meta), "license": meta["license"]}.items():
@@ -118,6 +149,8 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17) -> None:
         m.producer_name = "usdinbetween"
         onnx.checker.check_model(m)
         onnx.save(m, tmp)
+        if int8_lstm:
+            quantize_lstm(tmp, tmp)
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
@@ -135,6 +168,8 @@ def main(argv=None) -> int:
     ap.add_argument("checkpoint")
     ap.add_argument("-o", "--output", required=True)
     ap.add_argument("--hidden", type=int, default=None, help="refuse the export unless the checkpoint has this LSTM width")
+    ap.add_argument("--int8-lstm", action="store_true",
+                    help="store the LSTM weights as int8 (about 2x faster steps; measure quality with bench)")
     a = ap.parse_args(argv)
     ck = load_checkpoint(a.checkpoint)
     gen = generator_from_checkpoint(ck)
@@ -142,6 +177,7 @@ def main(argv=None) -> int:
         raise InputError(f"{a.checkpoint}: checkpoint has LSTM width {gen.cfg.hidden}, --hidden asked for {a.hidden}")
     if Path(a.output).resolve() == Path(a.checkpoint).resolve():
         raise InputError(f"{a.output}: output would overwrite the checkpoint")
-    export_onnx(gen, a.output, metadata(gen, ck))
+    extra = {"weights": INT8_LSTM} if a.int8_lstm else {"weights": "float32"}
+    export_onnx(gen, a.output, metadata(gen, ck, extra), int8_lstm=a.int8_lstm)
     print(f"{a.checkpoint} (iteration {ck.get('it', 0)}) -> {a.output}", file=sys.stderr)
     return 0

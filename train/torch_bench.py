@@ -15,20 +15,36 @@ from usdinbetween.runtime.stepper import Stepper
 from .model import Generator, ModelConfig
 
 
-def _lstm_node_weights(m, inits) -> dict:
+def _lstm_node_weights(m, inits) -> tuple:
     """The LSTMCell parameters (``gen.lstm.*``, torch gate order i, f, g, o) from the
-    exported graph's ONNX LSTM node (W, R, B in gate order i, o, f, c)."""
-    node = next((n for n in m.graph.node if n.op_type == "LSTM"), None)
+    exported graph's ONNX LSTM node (W, R, B in gate order i, o, f, c), and whether the
+    node is an int8 ``DynamicQuantizeLSTM`` (its weights dequantised here; W and R are
+    stored transposed, (input, 4H), with per-tensor or per-gate scales)."""
+    node = next((n for n in m.graph.node if n.op_type in ("LSTM", "DynamicQuantizeLSTM")), None)
     if node is None:
-        return {}
+        return {}, False
+    quantized = node.op_type == "DynamicQuantizeLSTM"
     W, R = inits[node.input[1]][0], inits[node.input[2]][0]
+    if quantized:
+        def deq(q, scale, zp):
+            return ((q.astype(np.float32) - inits[zp][0].astype(np.float32)) * inits[scale][0]).T
+        W, R = deq(W, node.input[8], node.input[9]), deq(R, node.input[10], node.input[11])
     H = R.shape[1]
     order = np.concatenate([np.arange(0, H), np.arange(2 * H, 3 * H), np.arange(3 * H, 4 * H), np.arange(H, 2 * H)])
     out = {"gen.lstm.weight_ih": W[order], "gen.lstm.weight_hh": R[order]}
     if len(node.input) > 3 and node.input[3]:
         B = inits[node.input[3]][0]
         out["gen.lstm.bias_ih"], out["gen.lstm.bias_hh"] = B[:4 * H][order], B[4 * H:][order]
-    return out
+    return out, quantized
+
+
+def quantize_lstm_cell(gen: Generator) -> Generator:
+    """The generator with its LSTMCell dynamically quantised to int8 (per-tensor weights),
+    torch's counterpart of the exporter's ``--int8-lstm``."""
+    import torch.ao.quantization as tq
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")           # torch.ao.quantization deprecation notices
+        return tq.quantize_dynamic(gen, {torch.nn.LSTMCell}, dtype=torch.qint8)
 
 
 def torch_generator(st: Stepper, checkpoint=None):
@@ -41,6 +57,9 @@ def torch_generator(st: Stepper, checkpoint=None):
             raise InputError(f"{checkpoint}: not a readable checkpoint ({type(e).__name__}: {e})") from None
         gen = generator_from_checkpoint(ck)
         source = f"checkpoint {checkpoint}"
+        if str(st.meta.get("weights", "")).startswith("int8"):
+            gen = quantize_lstm_cell(gen)
+            source += ", LSTMCell dynamically quantised to int8 as in the ONNX model"
     else:
         try:
             import onnx
@@ -50,7 +69,8 @@ def torch_generator(st: Stepper, checkpoint=None):
                              "pass --checkpoint instead") from None
         m = onnx.load(str(st.path))
         inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
-        inits.update(_lstm_node_weights(m, inits))
+        lstm, quantized = _lstm_node_weights(m, inits)
+        inits.update(lstm)
         cfg = ModelConfig.from_dict(st.meta["model_config"])
         gen = Generator(cfg, st.skeleton.offsets, st.skeleton.parents)
         sd = gen.state_dict()
@@ -60,6 +80,8 @@ def torch_generator(st: Stepper, checkpoint=None):
                 new[k] = v
                 continue
             a = inits.get("gen." + k)
+            if a is None and ("gen." + k + "_Transposed") in inits:   # onnxruntime's quantiser transposes Gemm B
+                a = inits["gen." + k + "_Transposed"].T
             if a is None or tuple(a.shape) != tuple(v.shape):
                 raise ModelError(f"{st.path}: cannot map ONNX initializers onto the PyTorch generator "
                                  f"('gen.{k}' missing or reshaped); pass --checkpoint for the torch row")
@@ -67,6 +89,9 @@ def torch_generator(st: Stepper, checkpoint=None):
         gen.load_state_dict(new)
         gen.eval()
         source = "rebuilt from the ONNX initializers"
+        if quantized:
+            gen = quantize_lstm_cell(gen)
+            source += ", LSTMCell dynamically quantised to int8 as in the ONNX model"
     # check against onnxruntime on a few steps
     rot, root = synthetic_motion(41, seed=3)
     h = st.start(rot[:10], root[:10], rot[40], root[40], 30)
@@ -78,7 +103,7 @@ def torch_generator(st: Stepper, checkpoint=None):
         q, r, *_ = gen.step(t["rot"], t["root"], t["prev_root"], t["contacts"], t["target_rot"], t["target_root"],
                             t["tta"], t["noise"], t["h"], t["c"])
     err = max(float(np.abs(q.numpy() - h.rot).max()), float(np.abs(r.numpy() - h.root).max()))
-    if err > 1e-3:
+    if err > (2e-2 if "int8" in source else 1e-3):      # two int8 kernels round differently
         raise ModelError(f"the PyTorch generator ({source}) disagrees with the ONNX model by {err:.3g} on one step; "
                          f"pass the checkpoint this model was exported from")
     return gen, source
