@@ -62,11 +62,13 @@ def test_copied_run_resumes_into_its_own_directory_with_lr_decay(dataset, tmp_pa
     assert train(dataset, tmp_path / "orig", "--iterations", "3") == 0
     before = (tmp_path / "orig" / "checkpoint.pt").read_bytes()
     shutil.copytree(tmp_path / "orig", tmp_path / "copy")
-    assert train(dataset, tmp_path / "copy", "--iterations", "5", "--lr-decay-it", "4", "--lr-decay", "0.1") == 0
+    assert train(dataset, tmp_path / "copy", "--iterations", "5", "--lr-decay-it", "4", "--lr-decay", "0.1",
+                 "--trans-max", "20") == 0
     assert (tmp_path / "orig" / "checkpoint.pt").read_bytes() == before      # the original is left alone
     ck = loop.load_checkpoint(tmp_path / "copy" / "checkpoint.pt")
     assert ck["it"] == 5 and ck["config"]["run"] == str(tmp_path / "copy")
-    assert ck["config"]["lr_decay_it"] == 4
+    assert ck["config"]["lr_decay_it"] == 4 and ck["config"]["trans_max"] == 20
+    assert loop.load_checkpoint(tmp_path / "orig" / "checkpoint.pt")["config"]["trans_max"] == 30
     for opt in ("opt_g", "opt_d"):
         assert ck[opt]["param_groups"][0]["lr"] == pytest.approx(1e-4)       # 1e-3 x 0.1 from iteration 4
 

@@ -230,6 +230,10 @@ class Trainer:
             raise InputError(f"{self.cfg.data}: no training windows")
         self.np_data = (rot, root, con)
         self.data = tuple(torch.from_numpy(x).to(self.device) for x in (rot, root, con))
+        need = self.cfg.n_past + self.cfg.trans_max + 1
+        if rot.shape[1] < need:
+            raise InputError(f"{self.cfg.data}: training windows of {rot.shape[1]} frames cannot hold {self.cfg.n_past} "
+                             f"past frames, a {self.cfg.trans_max}-frame transition and the target ({need} frames)")
         self.n_windows = len(rot)
 
     def build(self, stats=None):
@@ -454,6 +458,10 @@ class Trainer:
             self.log(f"stopped at iteration {self.it}, {self.elapsed / 60:.1f} min of training; checkpoint {ck_path}")
 
 
+# schedule fields a resumed run may change when they are given on the command line
+RESUME_OVERRIDES = {"lr_decay_it", "lr_decay", "trans_max", "ckpt_minutes", "log_every"}
+
+
 def parse_args(argv):
     d = TrainConfig()
     m = ModelConfig()
@@ -490,9 +498,13 @@ def main(argv=None) -> int:
         # budget and iteration limits may change between sittings
         cfg.iterations, cfg.minutes, cfg.data, cfg.cache = a.iterations, a.minutes, a.data, a.cache or cfg.cache
         cfg.run = str(run)       # the directory resumed from, even if the run was moved or copied
-        # a learning-rate decay may be added when resuming (a fine-tuning phase)
-        if a.lr_decay_it:
-            cfg.lr_decay_it, cfg.lr_decay = a.lr_decay_it, a.lr_decay
+        # a fine-tuning phase may change the schedule when resuming, if asked explicitly
+        given = {x.split("=")[0][2:].replace("-", "_") for x in (argv if argv is not None else sys.argv[1:])
+                 if x.startswith("--")}
+        for name in sorted(RESUME_OVERRIDES & given):
+            if getattr(cfg, name) != getattr(a, name):
+                print(f"resuming with {name} = {getattr(a, name)} (was {getattr(cfg, name)})", file=sys.stderr)
+                setattr(cfg, name, getattr(a, name))
     else:
         ck = None
         cfg = TrainConfig(**{f.name: getattr(a, f.name) for f in fields(TrainConfig)
