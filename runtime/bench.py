@@ -200,6 +200,7 @@ def run(model=None, out=None, checkpoint=None, threads: int = 2, steps: int = 30
     res["machine"] = machine(threads)
     res["threads"] = threads
     res["hidden"] = st.hidden
+    res["weights"] = str(st.meta.get("weights", "float32"))
     if torch_note:
         res["torch_note"] = torch_note
     log(format_table(res))
