@@ -93,7 +93,10 @@ def ort_stepper(st: Stepper, batch: int, n_frames: int):
     return lambda: st.step(h)
 
 
-def time_interleaved(fns: dict, n: int, rounds: int = 6, warmup: int = 10, settle: int = 3,
+ROUNDS, SETTLE, WARMUP = 6, 3, 10       # timed blocks per backend, untimed calls per block, warm-up calls
+
+
+def time_interleaved(fns: dict, n: int, rounds: int = ROUNDS, warmup: int = WARMUP, settle: int = SETTLE,
                      pause_s: float = 0.25) -> dict:
     """Time ``n`` calls of each function, in ``rounds`` alternating blocks, so that a machine
     whose speed drifts during the run (other load, clock frequency) affects every backend
@@ -183,14 +186,13 @@ def run(model=None, out=None, checkpoint=None, threads: int = 2, steps: int = 30
     res = {"onnxruntime": {}}
     if torch_step:
         res["torch"] = {}
-    warmup = 10
     for B in batches:
         n = steps_for(B, steps)
-        frames = n + warmup + 6 * 3 + 1        # timed, warm-up and settling steps
+        frames = n + WARMUP + ROUNDS * SETTLE + 1        # timed, warm-up and settling steps
         fns = {"onnxruntime": ort_stepper(st, B, frames)}
         if torch_step:
             fns["torch"] = torch_step(B, frames)
-        for k, t in time_interleaved(fns, n, warmup=warmup, pause_s=pause_s).items():
+        for k, t in time_interleaved(fns, n, pause_s=pause_s).items():
             res[k][f"b{B}"] = step_stats(t, B)
     if torch_step:
         res["torch"]["source"] = source

@@ -469,3 +469,23 @@ def test_int8_lstm_export_stays_close_and_has_a_torch_twin(tiny_model, make_moti
     assert st8.meta["weights"] == INT8_LSTM
     gen, source = torch_generator(st8)              # checked against onnxruntime inside
     assert "int8" in source
+
+
+def test_ablation_variant_without_tta_or_noise_keeps_the_contract_inputs(tmp_path, make_motion):
+    torch = pytest.importorskip("torch")
+    import warnings
+    from usdinbetween.train.export import INPUTS, export_onnx, metadata
+    from usdinbetween.train.model import Generator, ModelConfig
+    torch.manual_seed(1)
+    gen = Generator(ModelConfig(hidden=16, enc_hidden=16, emb=8, dec_hidden=(16, 16), use_tta=False,
+                                use_noise=False), SK.offsets, SK.parents).eval()
+    path = tmp_path / "rec.onnx"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        export_onnx(gen, path, metadata(gen))
+    st = Stepper(path)                    # the contract check passes: tta and noise are declared
+    assert [i.name for i in st._sess.get_inputs()] == INPUTS
+    rot, root = make_motion(41, 2)
+    h = st.start(rot[:10], root[:10], rot[40], root[40], 12, sigma=0.5, seed=3)
+    out = st.generate(h)
+    assert out[0].shape == (12, 22, 4) and np.isfinite(out[1]).all()

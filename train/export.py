@@ -125,6 +125,21 @@ def quantize_lstm(src, dst) -> None:
                      per_channel=False)
 
 
+def keep_contract_inputs(m, args) -> None:
+    """Declare every contract input, in contract order. The exporter drops inputs the graph
+    does not read (``tta`` without the time-to-arrival embedding, ``noise`` without target
+    noise, as in the ablation variants); the contract keeps them, unused."""
+    from onnx import TensorProto, helper
+    have = {i.name: i for i in m.graph.input}
+    ordered = []
+    for name, a in zip(INPUTS, args):
+        ordered.append(have.get(name) or helper.make_tensor_value_info(
+            name, TensorProto.FLOAT, ["batch"] + list(a.shape[1:])))
+    ordered += [i for n, i in have.items() if n not in INPUTS]
+    del m.graph.input[:]
+    m.graph.input.extend(ordered)
+
+
 def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bool = False) -> None:
     import onnx
     gen = gen.eval()
@@ -142,6 +157,7 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bo
             torch.onnx.export(StepModule(gen), args, tmp, input_names=INPUTS, output_names=OUTPUTS,
                               dynamic_axes=dyn, opset_version=opset, dynamo=False)
         m = onnx.load(tmp)
+        keep_contract_inputs(m, args)
         del m.metadata_props[:]
         for k, v in {"usdinbetween": json.dumps(meta), "license": meta["license"]}.items():
             p = m.metadata_props.add()
