@@ -80,7 +80,7 @@ def test_bench_model_through_the_generator_factory(bandai_dir, tmp_path, monkeyp
     fake = tmp_path / "m.onnx"
     fake.write_bytes(b"not really onnx")
     mod = types.ModuleType("usdinbetween.runtime.inbetween")
-    mod.onnx_generator = lambda path: baselines.interpolation
+    mod.onnx_generator = lambda path, threads=0: baselines.interpolation
     monkeypatch.setitem(sys.modules, "usdinbetween.runtime.inbetween", mod)
     out = tmp_path / "r.json"
     bench.main(["--data", str(bandai_dir), "--split", "bandai", "--model", str(fake), "--out", str(out),
