@@ -4,9 +4,8 @@ The generator sees every transition in one frame (method.md §1, train/data.py):
 
 - **facing**: rotated about +Y so that the root faces +X on the last context frame. The
   facing direction is the root's global rotation applied to its local +Y, projected on the
-  XZ plane; the yaw is the rotation about +Y taking +X onto it (:func:`facing_yaw`, the
-  same rule as ``usdinbetween.train.data.facing_yaw``, reimplemented here so the runtime
-  never imports the training package; a test checks that the two agree);
+  XZ plane; the yaw is the rotation about +Y taking +X onto it
+  (``usdinbetween.interchange.features.facing_yaw``, the one rule training uses too);
 - **centring**: training windows are centred on their mean root XZ. The runtime instead
   puts the root XZ of the last context frame at the origin. The two are equivalent for the
   model: its features only contain root velocities (``root - prev_root``) and offsets
@@ -25,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdinbetween.interchange import quat
-from usdinbetween.interchange.features import facing_direction, facing_yaw  # noqa: F401 (one rule for train and runtime)
+from usdinbetween.interchange.features import facing_yaw
 
 _UP = np.array([0.0, 1.0, 0.0])
 

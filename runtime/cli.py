@@ -206,7 +206,7 @@ def _align_start(la, lb, n):
     ``n + 1`` frames, would be, turned to A's last heading."""
     import numpy as np
     from usdinbetween.interchange import quat
-    from usdinbetween.runtime.canonical import facing_yaw
+    from usdinbetween.interchange.features import facing_yaw
     ya, yb = facing_yaw(la.rotations[-1, 0]), facing_yaw(lb.rotations[0, 0])
     turn = quat.mul(ya, quat.inv(yb))
     vel = la.positions[-1, 0] - la.positions[-2, 0] if len(la) > 1 else np.zeros(3)

@@ -132,23 +132,29 @@ def test_set_target_matches_torch_with_new_target(tiny_model, make_motion):
 
 # ------------------------------------------------------------------ canonical frame
 
-def test_facing_agrees_with_training_code():
-    data = pytest.importorskip("usdinbetween.train.data")
+def test_facing_yaw_by_construction():
+    """The facing rule shared by training and the runtime (interchange.features), against
+    root rotations built by hand: a known yaw ``a`` after a hips pose whose local +Y (the
+    LaFAN1 hips' forward) points at +X, with any twist about that local +Y."""
+    from usdinbetween.interchange.features import facing_yaw
     r = np.random.default_rng(0)
-    q = quat.normalize(r.standard_normal((500, 4)))
-    q[:2] = [[1, 0, 0, 0], quat.from_angle_axis(-np.pi / 2, [0, 0, 1])]   # local +Y vertical; facing +X
-    ours = canonical.facing_yaw(q)
-    theirs = data.facing_yaw(q)
+    a = r.uniform(-np.pi, np.pi, 500)
+    forward_x = quat.from_angle_axis(-np.pi / 2, np.array([0.0, 0.0, 1.0]))      # local +Y -> +X
+    twist = quat.from_angle_axis(r.uniform(-np.pi, np.pi, 500), np.array([0.0, 1.0, 0.0]))
+    yaw = quat.from_angle_axis(a, np.array([0.0, 1.0, 0.0]))
+    q = quat.mul(yaw, quat.mul(forward_x, twist))
+    got = facing_yaw(q)
     x = np.array([1.0, 0.0, 0.0])
-    np.testing.assert_allclose(quat.rotate(ours, x), quat.rotate(theirs, x), atol=1e-6)
-    np.testing.assert_allclose(np.abs(quat.dot(ours, theirs)), 1.0, atol=1e-6)
-    # facing exactly -X (train's facing_yaw fails on this case inside a batch: quat.between's
-    # opposite-vector branch does not broadcast), one quaternion at a time it agrees
-    back = quat.from_angle_axis(np.pi / 2, np.array([0.0, 0.0, 1.0]))   # local +Y -> -X
-    f = quat.rotate(back, np.array([0.0, 1.0, 0.0]))
-    assert f[0] < -0.999
-    np.testing.assert_allclose(quat.rotate(canonical.facing_yaw(back), x), [-1, 0, 0], atol=1e-9)
-    np.testing.assert_allclose(quat.rotate(data.facing_yaw(back), x), [-1, 0, 0], atol=1e-6)
+    # a rotation by a about +Y takes +X to (cos a, 0, -sin a)
+    np.testing.assert_allclose(quat.rotate(got, x), np.stack([np.cos(a), 0 * a, -np.sin(a)], -1), atol=1e-9)
+    np.testing.assert_allclose(np.abs(quat.dot(got, yaw)), 1.0, atol=1e-9)
+    assert canonical.facing_yaw is facing_yaw               # one rule: the runtime does not keep a copy
+    # local +Y vertical: no facing, identity (as in training)
+    np.testing.assert_allclose(facing_yaw(np.array([1.0, 0, 0, 0])), [1, 0, 0, 0], atol=1e-12)
+    # facing exactly -X, inside a batch
+    back = quat.from_angle_axis(np.pi / 2, np.array([0.0, 0.0, 1.0]))           # local +Y -> -X
+    np.testing.assert_allclose(quat.rotate(facing_yaw(np.stack([back, forward_x])), x), [[-1, 0, 0], [1, 0, 0]],
+                               atol=1e-9)
 
 
 def test_canonical_frame_agrees_with_training_canonicalize(make_motion):

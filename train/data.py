@@ -37,7 +37,7 @@ import numpy as np
 
 from usdinbetween.interchange import quat
 from usdinbetween.interchange.bvh import read_bvh
-from usdinbetween.interchange.features import VELFACTOR, facing_yaw, foot_contacts  # noqa: F401 (re-exported)
+from usdinbetween.interchange.features import VELFACTOR, facing_yaw, foot_contacts
 from usdinbetween.interchange.errors import InputError
 from usdinbetween.interchange.fileio import atomic_path
 from usdinbetween.interchange.kinematics import fk, ik

@@ -12,10 +12,10 @@ import sys
 import numpy as np
 import torch
 
+from usdinbetween.interchange.features import foot_contacts
 from usdinbetween.interchange.kinematics import fk
 from usdinbetween.interchange.skeleton import lafan1
 
-from .data import foot_contacts
 from .loop import hemisphere_rule
 
 
