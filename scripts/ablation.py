@@ -23,6 +23,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from usdinbetween.interchange.fileio import atomic_open
+
 VARIANTS = [
     ("rec", ["--adversarial", "false", "--no-tta", "--no-noise"]),
     ("+tta", ["--adversarial", "false", "--no-noise"]),
@@ -66,7 +68,8 @@ def main():
         ck = json.loads((run / "config.json").read_text()) if (run / "config.json").exists() else {}
         results[name] = {**r["model"], "minutes": a.minutes, "threads": ck.get("threads", a.threads)}
         results.setdefault("interp", r["interp"])
-    Path(a.out).write_text(json.dumps(results, indent=2))
+    with atomic_open(a.out) as f:
+        json.dump(results, f, indent=2)
     lines = ["| variant | L2Q 5/15/30/45 | L2P 5/15/30/45 | NPSS 5/15/30/45 |", "|---|---|---|---|"]
     for name, r in results.items():
         cells = [" / ".join(f"{r[m][k]:.3f}" if m != "npss" else f"{r[m][k]:.4f}" for k in ("5", "15", "30", "45"))

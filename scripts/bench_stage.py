@@ -22,6 +22,7 @@ import numpy as np
 from usdinbetween.interchange import formats, quat
 from usdinbetween.interchange.bvh import read_bvh
 from usdinbetween.interchange.clip import Clip
+from usdinbetween.interchange.fileio import atomic_open
 from usdinbetween.interchange.rigmap import RigMap
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,7 +32,6 @@ def long_walk(walk: Clip, frames: int) -> Clip:
     """Copies of a walk laid end to end, each continuing where the last one ended."""
     rots, pos = [], []
     offset = np.zeros(3)
-    n = walk.num_frames
     while sum(len(r) for r in rots) < frames:
         p = walk.positions.copy()
         p[:, 0, [0, 2]] += offset[[0, 2]] - p[0, 0, [0, 2]]
@@ -75,7 +75,8 @@ def main():
         res["long_stage"] = {"frames": clip.num_frames, "gaps": gaps,
                              "seconds": min(timed(exe + [str(long)] + extra) for _ in range(a.repeats))}
         res["startup_info_s"] = min(timed(exe + ["info", str(tmp / "stage.usda")]) for _ in range(a.repeats))
-    Path(a.out).write_text(json.dumps(res, indent=2))
+    with atomic_open(a.out) as f:
+        json.dump(res, f, indent=2)
     print(json.dumps(res, indent=2))
 
 

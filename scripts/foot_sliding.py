@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 import numpy as np
 
 from usdinbetween.interchange.clip import Clip
+from usdinbetween.interchange.fileio import atomic_open
 from usdinbetween.interchange.skeleton import lafan1
 from usdinbetween.runtime.inbetween import Inbetweener
 from usdinbetween.train.data import load_windows
@@ -43,7 +43,8 @@ def main():
         after.append(g.sliding_after_cm)
     res = {"windows": len(idx), "transition": 30, "sliding_before_cm_per_contact_frame": float(np.nanmean(before)),
            "sliding_after_cm_per_contact_frame": float(np.nanmean(after))}
-    Path(a.out).write_text(json.dumps(res, indent=2))
+    with atomic_open(a.out) as f:
+        json.dump(res, f, indent=2)
     print(json.dumps(res, indent=2))
 
 
