@@ -7,6 +7,19 @@ target, noise (B,512) = sigma * N(0, I) drawn once per transition, h and c (B,H)
 Outputs: next_rot (B,22,4) unit quats, next_root (B,3), next_contacts (B,4) in [0,1],
 h_out, c_out. All in the canonical frame: centred, the root facing +X at the last
 context frame, centimetres, Y up, 30 fps.
+
+``--portable`` writes the same contract with standard ONNX operators only (the standard
+``LSTM`` op, float32 weights, opset 15), for runtimes other than onnxruntime (Unity Sentis /
+Inference Engine, which reads opsets 7-15 and no contrib or integer-quantised ops):
+
+    python -m usdinbetween.train export CKPT -o model-portable.onnx --portable
+    python -m usdinbetween.train export --from-onnx runtime/models/default.onnx -o runtime/models/default-portable.onnx
+
+``--from-onnx`` converts an exported model without its checkpoint: the int8
+``DynamicQuantizeLSTM`` node becomes a standard ``LSTM`` with the dequantised float32
+weights (the same weights the int8 model multiplies with; only the activations are no
+longer rounded to 8 bits), the opset becomes 15, and the metadata is kept (``weights``
+says what was done).
 """
 from __future__ import annotations
 
@@ -20,7 +33,7 @@ from pathlib import Path
 
 import torch
 
-from usdinbetween.interchange.errors import InputError
+from usdinbetween.interchange.errors import InputError, ModelError
 from usdinbetween.interchange.skeleton import lafan1
 
 from .model import FEATURE_LAYOUT_VERSION, PLU, Generator, ModelConfig
@@ -140,8 +153,154 @@ def keep_contract_inputs(m, args) -> None:
     m.graph.input.extend(ordered)
 
 
-def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bool = False) -> None:
+PORTABLE_OPSET = 15         # Unity Sentis / Inference Engine reads opsets 7-15
+PORTABLE_FROM_INT8 = ("float32 (standard ONNX LSTM, opset 15), the int8 LSTM weights of the source model dequantised: "
+                      "the same weights, float activations")
+
+
+def check_portable(m, what: str = "model") -> None:
+    """Raise ModelError unless ``m`` (an onnx ModelProto) uses only standard ONNX operators
+    (the default domain), an opset no newer than :data:`PORTABLE_OPSET` and float32/float16
+    initializers, and passes ``onnx.checker`` with the full check (shape inference)."""
     import onnx
+    from onnx import TensorProto
+
+    bad = sorted({f"{n.domain}::{n.op_type}" for n in m.graph.node if n.domain not in ("", "ai.onnx")})
+    if bad:
+        raise ModelError(f"{what}: non-standard operators {bad}; a portable model uses the default ONNX domain only")
+    ops = {o.domain: o.version for o in m.opset_import}
+    extra = sorted(d for d in ops if d not in ("", "ai.onnx"))
+    if extra:
+        raise ModelError(f"{what}: imports operator sets {extra}; a portable model imports the default domain only")
+    if ops.get("", ops.get("ai.onnx", 0)) > PORTABLE_OPSET:
+        raise ModelError(f"{what}: opset {ops.get('', ops.get('ai.onnx'))}; a portable model uses opset <= {PORTABLE_OPSET}")
+    floats = (TensorProto.FLOAT, TensorProto.FLOAT16, TensorProto.INT64)   # int64: shapes and indices
+    odd = sorted(i.name for i in m.graph.initializer if i.data_type not in floats)
+    if odd:
+        raise ModelError(f"{what}: initializers {odd[:4]} are not float32/float16 (quantised weights?)")
+    onnx.checker.check_model(m, full_check=True)
+
+
+def _write_model(m, path) -> None:
+    """Save ``m`` to ``path`` through a temporary file in the same folder (nothing half-written)."""
+    import onnx
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(suffix=".onnx", dir=path.parent if str(path.parent) else ".")
+    os.close(fd)
+    try:
+        onnx.save(m, tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _set_meta(m, meta: dict) -> None:
+    del m.metadata_props[:]
+    for k, v in {"usdinbetween": json.dumps(meta), "license": meta.get("license", LICENSE)}.items():
+        p = m.metadata_props.add()
+        p.key, p.value = k, v
+
+
+def portable_from_onnx(src, dst) -> dict:
+    """Convert an exported step graph (int8 ``DynamicQuantizeLSTM`` or float ``LSTM``, any
+    opset) into a portable one at ``dst``: standard ``LSTM`` with float32 weights, opset
+    :data:`PORTABLE_OPSET`, the same inputs, outputs and metadata (``weights`` updated).
+    Returns the new metadata."""
+    import numpy as np
+    import onnx
+    from onnx import helper, numpy_helper, version_converter
+
+    src, dst = Path(src), Path(dst)
+    if not src.is_file():
+        raise ModelError(f"{src}: no such model file")
+    if src.resolve() == dst.resolve():
+        raise InputError(f"{dst}: output would overwrite the input model")
+    try:
+        m = onnx.load(str(src))
+    except Exception as e:
+        raise ModelError(f"{src}: not a readable ONNX model ({type(e).__name__}: {str(e)[:200]})") from None
+    props = {p.key: p.value for p in m.metadata_props}
+    try:
+        meta = json.loads(props["usdinbetween"])
+    except (KeyError, ValueError):
+        raise ModelError(f"{src}: no 'usdinbetween' metadata; export the model with "
+                         f"`python -m usdinbetween.train export` first") from None
+    inits = {i.name: i for i in m.graph.initializer}
+    quantized = False
+    for idx, node in enumerate(list(m.graph.node)):
+        if node.op_type != "DynamicQuantizeLSTM":
+            continue
+        quantized = True
+        ins = list(node.input) + [""] * (12 - len(node.input))
+
+        def deq(q, scale, zp):
+            a = numpy_helper.to_array(inits[q]).astype(np.float32)
+            s = numpy_helper.to_array(inits[scale]).astype(np.float32)
+            z = numpy_helper.to_array(inits[zp]).astype(np.float32)
+            if s.size != 1:            # per-gate scales: one per output column of (dirs, in, 4H)
+                s, z = s.reshape(s.shape[0], 1, -1), z.reshape(z.shape[0], 1, -1)
+            return np.ascontiguousarray(((a - z) * s).transpose(0, 2, 1))   # (dirs, 4H, in) as LSTM wants
+        W = numpy_helper.from_array(deq(ins[1], ins[8], ins[9]), ins[1].replace("_quantized", ""))
+        R = numpy_helper.from_array(deq(ins[2], ins[10], ins[11]), ins[2].replace("_quantized", ""))
+        for name in (ins[1], ins[2]) + tuple(ins[8:12]):
+            used = sum(name in n.input for n in m.graph.node)
+            if used == 1 and name in inits:
+                m.graph.initializer.remove(inits.pop(name))
+        m.graph.initializer.extend([W, R])
+        new = helper.make_node("LSTM", [ins[0], W.name, R.name] + ins[3:8], list(node.output), name=node.name or "lstm")
+        new.attribute.extend(node.attribute)
+        while new.input and not new.input[-1]:
+            new.input.pop()
+        m.graph.node.remove(node)
+        m.graph.node.insert(idx, new)
+    keep = [(o.domain, o.version) for o in m.opset_import if o.domain in ("", "ai.onnx")]
+    version = keep[0][1] if keep else PORTABLE_OPSET
+    del m.opset_import[:]
+    m.opset_import.append(helper.make_opsetid("", version))
+    if version != PORTABLE_OPSET:
+        if version > PORTABLE_OPSET and _same_ops_down_to(m, PORTABLE_OPSET):
+            m.opset_import[0].version = PORTABLE_OPSET       # nothing it uses changed since opset 15
+        else:
+            m = version_converter.convert_version(m, PORTABLE_OPSET)
+    meta = dict(meta)
+    meta["weights"] = PORTABLE_FROM_INT8 if quantized else f"float32 (standard ONNX LSTM, opset {PORTABLE_OPSET})"
+    meta["portable"] = {"opset": PORTABLE_OPSET, "source": src.name}
+    _set_meta(m, meta)
+    m.producer_name = "usdinbetween"
+    check_portable(m, str(dst))
+    _write_model(m, dst)
+    return meta
+
+
+def _same_ops_down_to(m, opset: int) -> bool:
+    """Whether every operator of ``m`` has the same definition at ``opset`` as at the
+    model's own opset (then lowering the opset number is exact, without rewriting)."""
+    from onnx import defs
+    have = {o.domain: o.version for o in m.opset_import}.get("", 0)
+    for op in {n.op_type for n in m.graph.node}:
+        try:
+            if defs.get_schema(op, have).since_version != defs.get_schema(op, opset).since_version:
+                return False
+        except Exception:
+            return False
+    return True
+
+
+def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bool = False,
+                portable: bool = False) -> None:
+    """Export the step graph of ``gen`` to ``path``. ``portable``: standard operators only,
+    float32, opset :data:`PORTABLE_OPSET` (checked by :func:`check_portable`)."""
+    import onnx
+    if portable and int8_lstm:
+        raise InputError("--portable and --int8-lstm exclude each other: a portable model has float weights")
+    if portable:
+        opset = PORTABLE_OPSET
+        meta = dict(meta, portable={"opset": PORTABLE_OPSET, "source": "checkpoint"})
     gen = gen.eval()
     B, H = 2, gen.cfg.hidden
     q = torch.zeros(B, 22, 4)
@@ -164,6 +323,8 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bo
             p.key, p.value = k, v
         m.producer_name = "usdinbetween"
         onnx.checker.check_model(m)
+        if portable:
+            check_portable(m, str(path))
         onnx.save(m, tmp)
         if int8_lstm:
             quantize_lstm(tmp, tmp)
@@ -181,19 +342,36 @@ def main(argv=None) -> int:
     from .loop import load_checkpoint
     ap = argparse.ArgumentParser(prog="python -m usdinbetween.train export", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("checkpoint")
+    ap.add_argument("checkpoint", nargs="?", help="training checkpoint (not with --from-onnx)")
     ap.add_argument("-o", "--output", required=True)
+    ap.add_argument("--portable", action="store_true",
+                    help=f"standard ONNX operators only (LSTM op, float32, opset {PORTABLE_OPSET}): for Unity "
+                         f"Sentis and other runtimes without onnxruntime's contrib ops")
+    ap.add_argument("--from-onnx", metavar="MODEL.onnx", default=None,
+                    help="convert this exported model (e.g. the int8 default) to a portable one, "
+                         "without its checkpoint (implies --portable)")
     ap.add_argument("--hidden", type=int, default=None, help="refuse the export unless the checkpoint has this LSTM width")
     ap.add_argument("--int8-lstm", action="store_true",
                     help="store the LSTM weights as int8 (about 2x faster steps; measure quality with bench)")
     a = ap.parse_args(argv)
+    if a.from_onnx:
+        if a.checkpoint or a.int8_lstm:
+            raise InputError("--from-onnx converts an exported model: give no checkpoint and no --int8-lstm")
+        meta = portable_from_onnx(a.from_onnx, a.output)
+        print(f"{a.from_onnx} -> {a.output} (portable: {meta['weights']})", file=sys.stderr)
+        return 0
+    if not a.checkpoint:
+        raise InputError("give a checkpoint to export (or --from-onnx MODEL.onnx to convert an exported model)")
+    if a.portable and a.int8_lstm:
+        raise InputError("--portable and --int8-lstm exclude each other: a portable model has float weights")
     ck = load_checkpoint(a.checkpoint)
     gen = generator_from_checkpoint(ck)
     if a.hidden is not None and a.hidden != gen.cfg.hidden:
         raise InputError(f"{a.checkpoint}: checkpoint has LSTM width {gen.cfg.hidden}, --hidden asked for {a.hidden}")
     if Path(a.output).resolve() == Path(a.checkpoint).resolve():
         raise InputError(f"{a.output}: output would overwrite the checkpoint")
-    extra = {"weights": INT8_LSTM} if a.int8_lstm else {"weights": "float32"}
-    export_onnx(gen, a.output, metadata(gen, ck, extra), int8_lstm=a.int8_lstm)
+    extra = {"weights": INT8_LSTM} if a.int8_lstm else {
+        "weights": f"float32 (standard ONNX LSTM, opset {PORTABLE_OPSET})" if a.portable else "float32"}
+    export_onnx(gen, a.output, metadata(gen, ck, extra), int8_lstm=a.int8_lstm, portable=a.portable)
     print(f"{a.checkpoint} (iteration {ck.get('it', 0)}) -> {a.output}", file=sys.stderr)
     return 0
