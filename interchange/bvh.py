@@ -1,5 +1,11 @@
 """BVH reader and writer: any hierarchy, 3 or 6 channels per joint, any Euler order
-per joint (read from each CHANNELS line), End Sites kept, frame time -> fps."""
+per joint (read from each CHANNELS line), End Sites kept, frame time -> fps.
+
+The reader is linear in the file size (tokens carry their offset; a line number is only
+counted for an error message) and walks the hierarchy without recursion; limits
+(interchange/limits.py) are checked before the frame data is allocated. A joint's
+rotation channels must name three different axes (``Zrotation Zrotation Xrotation`` is
+refused: it cannot round-trip), and no position channel may repeat."""
 from __future__ import annotations
 
 import io
@@ -8,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import quat
+from . import limits, quat
 from .clip import Clip
 from .errors import InputError
 from .fileio import atomic_open
@@ -18,85 +24,128 @@ _ROT = {"xrotation": "x", "yrotation": "y", "zrotation": "z"}
 _POS = {"xposition": 0, "yposition": 1, "zposition": 2}
 LAFAN1_ROOT_CHANNELS = ["Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation"]
 LAFAN1_JOINT_CHANNELS = ["Zrotation", "Yrotation", "Xrotation"]
+_TOKEN = re.compile(r"\S+")
 
 
 class _Tokens:
+    """Whitespace-separated tokens with their offsets; line numbers on demand."""
+
     def __init__(self, text: str, path: str):
         self.path = path
-        self.items = [(m.group(0), text.count("\n", 0, m.start()) + 1) for m in re.finditer(r"\S+", text)]
-        self.i = 0
+        self.text = text
+        self._it = _TOKEN.finditer(text)
+        self._peek = None
+        self.pos = 0
 
-    def next(self, what: str) -> tuple[str, int]:
-        if self.i >= len(self.items):
+    def line(self, pos: int | None = None) -> int:
+        return self.text.count("\n", 0, self.pos if pos is None else pos) + 1
+
+    def _pull(self):
+        if self._peek is None:
+            self._peek = next(self._it, False)
+        return self._peek
+
+    def peek(self) -> str | None:
+        m = self._pull()
+        return m.group(0) if m else None
+
+    def next(self, what: str) -> str:
+        m = self._pull()
+        if not m:
             raise InputError(f"{self.path}: unexpected end of file in the HIERARCHY (expected {what}); is MOTION missing?")
-        tok = self.items[self.i]
-        self.i += 1
-        return tok
+        self._peek = None
+        self.pos = m.start()
+        return m.group(0)
 
     def expect(self, word: str) -> int:
-        tok, line = self.next(word)
+        tok = self.next(word)
         if tok.upper() != word.upper():
-            raise InputError(f"{self.path}:{line}: expected {word!r}, found {tok!r}")
-        return line
+            raise InputError(f"{self.path}:{self.line()}: expected {word!r}, found {tok[:40]!r}")
+        return self.pos
 
     def number(self, what: str) -> float:
-        tok, line = self.next(what)
+        tok = self.next(what)
         try:
-            return float(tok)
+            v = float(tok)
         except ValueError:
-            raise InputError(f"{self.path}:{line}: expected a number for {what}, found {tok!r}") from None
+            raise InputError(f"{self.path}:{self.line()}: expected a number for {what}, found {tok[:40]!r}") from None
+        if not np.isfinite(v):
+            raise InputError(f"{self.path}:{self.line()}: {what} is {tok[:40]!r}, not a finite number")
+        return v
+
+
+def _check_channels(path: str, name: str, chans: list[str], line: int) -> None:
+    rot = [c.lower() for c in chans if c.lower() in _ROT]
+    pos = [c.lower() for c in chans if c.lower() in _POS]
+    if len(rot) not in (0, 3):
+        raise InputError(f"{path}:{line}: joint {name!r} needs 0 or 3 rotation channels, has {chans}")
+    if len(set(rot)) != len(rot):
+        raise InputError(f"{path}:{line}: joint {name!r} repeats a rotation axis in {chans}; "
+                         "the three rotation channels must be X, Y and Z in some order")
+    if len(set(pos)) != len(pos):
+        raise InputError(f"{path}:{line}: joint {name!r} repeats a position channel in {chans}")
 
 
 def _parse_hierarchy(text: str, path: str):
     toks = _Tokens(text, path)
     toks.expect("HIERARCHY")
     names, parents, offsets, channels, end_sites = [], [], [], [], {}
-
-    def joint(parent: int, keyword_line: int):
-        name, line = toks.next("a joint name")
-        if name in names:
-            raise InputError(f"{path}:{line}: duplicate joint name {name!r}")
+    seen: set[str] = set()
+    toks.expect("ROOT")
+    stack: list[int] = []       # open joints, innermost last (no recursion: any depth is linear)
+    parent = -1
+    while True:
+        # a JOINT/ROOT keyword was just read: the joint's header follows
+        name = toks.next("a joint name")
+        if name in seen:
+            raise InputError(f"{path}:{toks.line()}: duplicate joint name {name[:80]!r}")
         j = len(names)
+        limits.check_joints(path, j + 1)
+        limits.check_depth(path, len(stack) + 1)
+        seen.add(name)
         names.append(name)
         parents.append(parent)
         toks.expect("{")
         toks.expect("OFFSET")
-        offsets.append([toks.number(f"the OFFSET of {name}") for _ in range(3)])
-        line = toks.expect("CHANNELS")
-        count = toks.number(f"the channel count of {name}")
-        if count not in (0, 3, 6) and not (1 <= count <= 9 and count == int(count)):
-            raise InputError(f"{path}:{line}: joint {name!r} has {count} channels")
-        chans = [toks.next(f"a channel name of {name}")[0] for _ in range(int(count))]
+        offsets.append([toks.number(f"the OFFSET of {name[:80]}") for _ in range(3)])
+        toks.expect("CHANNELS")
+        count = toks.number(f"the channel count of {name[:80]}")
+        line_pos = toks.pos
+        if count != int(count) or not 0 <= count <= 6:
+            raise InputError(f"{path}:{toks.line()}: joint {name[:80]!r} has {count:g} channels (0 to 6 expected)")
+        chans = [toks.next(f"a channel name of {name[:80]}") for _ in range(int(count))]
         for c in chans:
             if c.lower() not in _ROT and c.lower() not in _POS:
-                raise InputError(f"{path}:{line}: joint {name!r} has unknown channel {c!r}")
-        if sum(c.lower() in _ROT for c in chans) not in (0, 3):
-            raise InputError(f"{path}:{line}: joint {name!r} needs 0 or 3 rotation channels, has {chans}")
+                raise InputError(f"{path}:{toks.line(line_pos)}: joint {name[:80]!r} has unknown channel {c[:40]!r}")
+        _check_channels(path, name, chans, toks.line(line_pos))
         channels.append(chans)
+        stack.append(j)
+        # the joint's body: children, End Sites, and closing braces
         while True:
-            tok, line = toks.next(f"JOINT, End Site or '}}' in {name}")
+            tok = toks.next(f"JOINT, End Site or '}}' in {names[stack[-1]][:80]}")
             up = tok.upper()
             if up == "}":
-                return
+                stack.pop()
+                if not stack:
+                    if toks.peek() is not None and toks.peek().upper() == "ROOT":
+                        toks.next("ROOT")
+                        raise InputError(f"{path}:{toks.line()}: several ROOT hierarchies are not supported")
+                    return names, parents, offsets, channels, end_sites
+                continue
             if up == "JOINT":
-                joint(j, line)
-            elif up == "END":
+                parent = stack[-1]
+                break
+            if up == "END":
                 toks.expect("Site")
                 toks.expect("{")
                 toks.expect("OFFSET")
-                end_sites.setdefault(j, []).append(np.array([toks.number("an End Site OFFSET") for _ in range(3)]))
+                end_sites.setdefault(stack[-1], []).append(np.array([toks.number("an End Site OFFSET") for _ in range(3)]))
                 toks.expect("}")
-            else:
-                raise InputError(f"{path}:{line}: unexpected {tok!r} in joint {name!r}")
-
-    line = toks.expect("ROOT")
-    joint(-1, line)
-    while toks.i < len(toks.items) and toks.items[toks.i][0].upper() == "ROOT":
-        raise InputError(f"{path}:{toks.items[toks.i][1]}: several ROOT hierarchies are not supported")
-    return names, parents, offsets, channels, end_sites
+                continue
+            raise InputError(f"{path}:{toks.line()}: unexpected {tok[:40]!r} in joint {names[stack[-1]][:80]!r}")
 
 
-def _parse_motion(body: str, path: str, first_line: int, n_channels: int):
+def _parse_motion(body: str, path: str, first_line: int, n_channels: int, n_joints: int):
     lines = body.split("\n")
     header = []
     i = 0
@@ -116,10 +165,12 @@ def _parse_motion(body: str, path: str, first_line: int, n_channels: int):
         frame_time = float(m.group(1)) if m else float("nan")
     except ValueError:
         frame_time = float("nan")
-    if not (frame_time > 0):
+    if not (frame_time > 0) or not np.isfinite(frame_time):
         raise InputError(f"{path}:{ft_line}: expected a positive 'Frame Time: seconds', found {ft[:40]!r}")
+    limits.check_fps(f"{path}:{ft_line}: Frame Time {frame_time:g} s", 1.0 / frame_time)
     if n_frames == 0:
         raise InputError(f"{path}: the BVH has zero frames")
+    limits.check_frames(f"{path}:{fr_line}", n_frames, n_joints, 1.0 / frame_time)
     data_start = i
     rows = lines[data_start:]
     while rows and not rows[-1].strip():
@@ -148,6 +199,11 @@ def _parse_motion(body: str, path: str, first_line: int, n_channels: int):
     if not np.isfinite(values).all():
         r, c = np.argwhere(~np.isfinite(values))[0]
         raise InputError(f"{path}:{first_line + data_start + r}: non-finite value in channel {c + 1}")
+    big = np.abs(values) > limits.MAX_ABS_VALUE
+    if big.any():
+        r, c = np.argwhere(big)[0]
+        raise InputError(f"{path}:{first_line + data_start + r}: value {values[r, c]:g} in channel {c + 1} is beyond "
+                         f"+-{limits.MAX_ABS_VALUE:g} (the limit)")
     return values, frame_time
 
 
@@ -156,6 +212,7 @@ def read_bvh(path, text: str | None = None) -> Clip:
     path = str(path)
     if text is None:
         try:
+            limits.check_file_size(path, Path(path).stat().st_size)
             raw = Path(path).read_bytes()
         except OSError as e:
             raise InputError(f"{path}: cannot read ({e.strerror})") from None
@@ -163,7 +220,9 @@ def read_bvh(path, text: str | None = None) -> Clip:
             text = raw.decode("utf-8")
         except UnicodeDecodeError:
             text = raw.decode("latin-1")
-    m = re.search(r"^\s*MOTION\s*$", text, re.M)
+    limits.check_file_size(path, len(text))
+    text = text.lstrip("\ufeff")  # a UTF-8 byte order mark
+    m = re.search(r"^[ \t]*MOTION[ \t\r]*$", text, re.M)  # no \s: it spans lines (quadratic on blank runs)
     if not m:
         if not text.lstrip().upper().startswith("HIERARCHY"):
             raise InputError(f"{path}: not a BVH file (no HIERARCHY at the start)")
@@ -171,9 +230,12 @@ def read_bvh(path, text: str | None = None) -> Clip:
     names, parents, offsets, channels, end_sites = _parse_hierarchy(text[:m.start()], path)
     motion_line = text.count("\n", 0, m.end()) + 1  # line of "MOTION"; the body starts with its newline
     n_ch = sum(len(c) for c in channels)
-    values, frame_time = _parse_motion(text[m.end():], path, motion_line, n_ch)
+    values, frame_time = _parse_motion(text[m.end():], path, motion_line, n_ch, len(names))
     T, J = values.shape[0], len(names)
     offsets = np.array(offsets, dtype=np.float64)
+    if (np.abs(offsets) > limits.MAX_ABS_VALUE).any():
+        j = int(np.argwhere(np.abs(offsets) > limits.MAX_ABS_VALUE)[0][0])
+        raise InputError(f"{path}: the OFFSET of joint {names[j][:80]!r} is beyond +-{limits.MAX_ABS_VALUE:g} (the limit)")
     rot = np.empty((T, J, 4))
     pos = np.repeat(offsets[None], T, axis=0)
     col = 0
