@@ -54,6 +54,8 @@ def parse_keys(spec: str, n_frames: int, where: str):
             if lo < 0 or hi >= n_frames:
                 raise InputError(f"{where}: --keys frame {part!r} is outside the clip's {n_frames} frames")
             keys[lo:hi + 1] = True
+    except InputError:
+        raise
     except ValueError:
         raise InputError(f"{where}: --keys {spec!r} is neither a stride nor a list like 0-9,40,70") from None
     return keys
@@ -266,6 +268,20 @@ def cmd_info(a) -> int:
     return 0
 
 
+def _check_options(a) -> None:
+    """Numeric options in range before any work (a negative seed, a million variations)."""
+    from usdinbetween.interchange import limits
+    from usdinbetween.interchange.errors import InputError
+    if getattr(a, "seed", None) is not None and not 0 <= a.seed < 2 ** 63:
+        raise InputError(f"--seed must be a non-negative integer (got {a.seed})")
+    if getattr(a, "variations", None) is not None and not 1 <= a.variations <= 100:
+        raise InputError(f"--variations must be 1 to 100 (got {a.variations})")
+    if getattr(a, "sigma", None) is not None and not (0 <= a.sigma <= 10):
+        raise InputError(f"--sigma must be a number from 0 to 10 (got {a.sigma})")
+    if getattr(a, "frames", None) is not None and a.func is cmd_transition:
+        limits.check_frames("--frames", a.frames)
+
+
 def _model_options(p):
     p.add_argument("--model", default=None, help="ONNX model (default: the shipped model)")
     p.add_argument("--rig-map", default=None, help="preset name or JSON map (default: chosen by joint names)")
@@ -320,8 +336,31 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _user_file(a) -> str:
+    for k in ("file", "input", "clip_a", "src"):
+        v = getattr(a, k, None)
+        if v:
+            return str(v)
+    return ""
+
+
+def _one_line(msg: str, a) -> str:
+    """The error as one line that names the user's file."""
+    msg = " ".join(str(msg).split())
+    where = _user_file(a)
+    named = [getattr(a, k, None) for k in ("file", "input", "output", "clip_a", "clip_b", "src", "out", "model", "rig_map", "rig")]
+    if where and not any(isinstance(v, str) and v and v in msg for v in named):
+        msg = f"{where}: {msg}"
+    return msg
+
+
 def main(argv=None) -> int:
+    import warnings
+    from usdinbetween.interchange import fileio
+    from usdinbetween.interchange.diagnostics import tf_message, usd_quiet
     argv = list(sys.argv[1:] if argv is None else argv)
+    fileio.set_sandbox("--sandbox" in argv)  # --sandbox anywhere (or USDINBETWEEN_SANDBOX=1)
+    argv = [x for x in argv if x != "--sandbox"]
     if argv and argv[0] not in COMMANDS and not argv[0].startswith("-"):
         argv = ["fill"] + argv
     parser = build_parser()
@@ -329,14 +368,31 @@ def main(argv=None) -> int:
     if not getattr(a, "func", None):
         parser.print_help()
         return 2
+    fileio.cleanup_on_sigterm()
+    caught: list = []
     try:
-        return a.func(a)
+        with warnings.catch_warnings(record=True) as caught, usd_quiet():
+            warnings.simplefilter("always")
+            _check_options(a)
+            rc = a.func(a)
+        for w in caught:  # after success only: an error exit prints its one line alone
+            print(f"usdinbetween: warning: {' '.join(str(w.message).split())}", file=sys.stderr)
+        return rc
     except UsdInbetweenError as e:
-        print(f"usdinbetween: error: {e}", file=sys.stderr)
+        print(f"usdinbetween: error: {_one_line(e, a)}", file=sys.stderr)
         return 2
     except OSError as e:  # disk full, permissions, ...: the previous output is left intact
         where = e.filename or ""
-        print(f"usdinbetween: error: {where + ': ' if where else ''}{e.strerror or e}", file=sys.stderr)
+        print(f"usdinbetween: error: {_one_line((where + ': ' if where else '') + str(e.strerror or e), a)}",
+              file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"usdinbetween: error: {_one_line('out of memory', a)}", file=sys.stderr)
+        return 2
+    except Exception as e:  # noqa: BLE001 - USD's own errors (Tf.ErrorException) that no reader caught
+        if type(e).__name__ != "ErrorException":
+            raise
+        print(f"usdinbetween: error: {_one_line('USD: ' + tf_message(e), a)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("usdinbetween: interrupted", file=sys.stderr)
