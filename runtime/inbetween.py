@@ -30,7 +30,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from usdinbetween.interchange import quat
+from usdinbetween.interchange import quat, resample
+from usdinbetween.interchange.clip import Clip
 from usdinbetween.interchange.errors import InputError
 from usdinbetween.interchange.skeleton import lafan1
 
@@ -61,6 +62,7 @@ class GapReport:
     foot_ik: bool = False
     sliding_before_cm: float | None = None
     sliding_after_cm: float | None = None
+    model_frames: int = 0            # frames generated at the model's rate (30 fps) for this gap
 
     @property
     def ratio(self) -> float | None:
@@ -74,13 +76,14 @@ class GapReport:
 class FillReport:
     gaps: list = field(default_factory=list)
     held: list = field(default_factory=list)       # (first, last) frame ranges held at the nearest key
+    interpolated: list = field(default_factory=list)   # (first, last): gaps under 1.5 model frames, slerped
     sigma: float = 0.0
     seed: int | None = None
     model: str = ""
 
     def to_dict(self) -> dict:
         d = {"model": self.model, "sigma": self.sigma, "seed": self.seed, "held": [list(h) for h in self.held],
-             "gaps": []}
+             "interpolated": [list(h) for h in self.interpolated], "gaps": []}
         for g in self.gaps:
             e = asdict(g)
             e["ratio"] = g.ratio
@@ -104,6 +107,8 @@ class FillReport:
             lines.append(s)
         for a, b in self.held:
             lines.append(f"  frames {a}-{b}: outside the keys, held at the nearest key")
+        for a, b in self.interpolated:
+            lines.append(f"  frames {a}-{b}: under 1.5 model frames between keys, interpolated")
         return "\n".join(lines)
 
 
@@ -158,15 +163,17 @@ def blend_residual(rot, root, key_rot, key_root, pred_rot, pred_root, frames: in
     return rot, root
 
 
-def check_lafan1_clip(clip, fps: float = 30.0) -> None:
+def check_lafan1_clip(clip, fps=None) -> None:
+    """Refuse a clip that is not on the LaFAN1 skeleton or has no usable frame rate (any
+    positive rate is fine: the in-betweener resamples; ``fps`` is ignored)."""
     ref = lafan1()
     sk = clip.skeleton
     where = clip.source or clip.name or "clip"
     if not sk.same_topology(ref):
         raise InputError(f"{where}: not on the LaFAN1 skeleton ({sk.num_joints} joints, root {sk.names[0]!r}); "
                          f"map it onto LaFAN1 first (RigMap.to_lafan1, or `usdinbetween convert IN OUT --rig lafan1`)")
-    if abs(clip.fps - fps) > 0.01:
-        raise InputError(f"{where}: {clip.fps:g} fps; the model runs at {fps:g} fps: resample the clip first")
+    if not (np.isfinite(clip.fps) and clip.fps > 0):
+        raise InputError(f"{where}: frame rate {clip.fps} is not a positive number")
 
 
 # ---------------------------------------------------------------- the in-betweener
@@ -203,14 +210,21 @@ class Inbetweener:
         return rot, root, con, (pred.rot, pred.root)
 
     def fill(self, clip, sigma: float = 0.0, seed=None, blend: bool = True, foot_ik: bool = True, progress=None):
-        """Fill every gap of a LaFAN1 ``clip`` (30 fps), in series. Returns ``(clip, report)``:
-        a new clip whose key frames are exactly the input's and every other frame generated
-        (or held, outside the first and last key), and a :class:`FillReport`. ``sigma`` /
-        ``seed``: target noise (one draw per gap from a generator seeded with ``seed``).
-        ``progress``: an object with ``update(k)`` (e.g. interchange.progress.Progress),
-        advanced once per gap."""
+        """Fill every gap of a LaFAN1 ``clip`` (any frame rate), in series. Returns ``(clip,
+        report)``: a new clip at the input's frame rate whose key frames are exactly the
+        input's and every other frame generated (or held, outside the first and last key),
+        and a :class:`FillReport`. ``sigma`` / ``seed``: target noise (one draw per gap from
+        a generator seeded with ``seed``). ``progress``: an object with ``update(k)`` (e.g.
+        interchange.progress.Progress), advanced once per gap.
+
+        The model runs at its own rate (30 fps). Each gap between keys at source frames
+        ``a`` and ``b`` is generated on a model-rate grid laid so that both keys lie on it
+        (:func:`interchange.resample.gap_plan`); the context is the valid frames before
+        ``a`` sampled on that grid, and the generated motion is sampled back onto the
+        source frames strictly between the keys. At 30 fps the grid is the clip's own
+        frames and nothing is interpolated."""
         st = self.stepper
-        check_lafan1_clip(clip, st.fps)
+        check_lafan1_clip(clip)
         keys = np.asarray(clip.keys, dtype=bool)
         kidx = np.flatnonzero(keys)
         where = clip.source or clip.name or "clip"
@@ -232,55 +246,73 @@ class Inbetweener:
                             model=str(st.path))
         P = st.context_frames
         for s, b in gaps_of(keys):
-            n = b - s
-            cs = s - 1
-            while cs - 1 >= 0 and s - (cs - 1) <= P and valid[cs - 1]:
-                cs -= 1
-            ctx = slice(cs, s)
-            cc = contacts_from_positions(global_positions(rot[ctx], pos[ctx], parents))
-            cc[predicted[ctx]] = contacts[ctx][predicted[ctx]]
+            a = s - 1
+            n, step = resample.gap_plan(a, b, clip.fps, st.fps)
+            inner = np.arange(s, b)
+            if n == 0:   # keys closer than 1.5 model frames: nothing for the model to generate
+                r_in, p_in = resample.sample_frames(rot[[a, b]], pos[[a, b]], (inner - a) / (b - a))
+                rot[s:b], pos[s:b] = r_in, p_in
+                valid[s:b] = True
+                report.interpolated.append((int(s), int(b - 1)))
+                if progress is not None:
+                    progress.update(1)
+                continue
+            v0 = a
+            while v0 - 1 >= 0 and valid[v0 - 1]:
+                v0 -= 1
+            c = int(min(P, 1 + np.floor((a - v0) / step + 1e-9)))
+            cx = a - step * np.arange(c - 1, -1, -1)                  # context on the model grid, last = a
+            cx[-1] = a
+            c_rot, c_pos = resample.sample_frames(rot, pos, cx)
+            near = resample.nearest_frames(cx, T)
+            cc = contacts_from_positions(global_positions(c_rot, c_pos, parents))
+            cc[predicted[near]] = contacts[near][predicted[near]]
             g_rot, g_root, g_con, (p_rot, p_root) = self.transition(
-                rot[ctx], pos[ctx, 0], rot[b], pos[b, 0], n, sigma=sigma, seed=rng, blend=False,
+                c_rot, c_pos[:, 0], rot[b], pos[b, 0], n, sigma=sigma, seed=rng, blend=False,
                 context_contacts=cc)
             key_rot = check_quats(rot[b], "key")
+            # the gap on the model grid: context (ending with key a), n generated, key b
+            w_rot = np.concatenate([c_rot, g_rot, rot[b:b + 1]], axis=0)
+            w_pos = np.concatenate([c_pos, np.repeat(c_pos[-1:], n, axis=0), pos[b:b + 1]], axis=0)
+            w_pos[c:c + n, 0] = g_root
+            gen = slice(c, c + n)
             # junction before blending
-            lp = np.concatenate([pos[s - 1:s], np.repeat(pos[s - 1:s], n, axis=0), pos[b:b + 1]], axis=0)
-            lp[1:n + 1, 0] = g_root
-            seq = np.concatenate([rot[s - 1:s], g_rot, rot[b:b + 1]], axis=0)
-            dp0, dr0 = _motion(seq, lp, parents)
+            dp0, dr0 = _motion(w_rot[c - 1:], w_pos[c - 1:], parents)
             pred_lp = pos[b].copy()
             pred_lp[0] = p_root
             ap = float(np.linalg.norm(global_positions(key_rot, pos[b], parents)
                                       - global_positions(p_rot, pred_lp, parents), axis=-1).mean())
             ar = float(_quat_angle_deg(key_rot, p_rot).mean())
             if blend:
-                g_rot, g_root = blend_residual(g_rot, g_root, key_rot, pos[b, 0], p_rot, p_root, self.blend_frames)
-            rot[s:b] = g_rot
-            pos[s:b] = pos[s - 1]
-            pos[s:b, 0] = g_root
-            contacts[s:b] = g_con
-            predicted[s:b] = True
-            valid[s:b] = True
-            gr = GapReport(start=s, key=b, frames=n, context=s - cs, junction_pos_cm=0.0, junction_rot_deg=0.0,
+                w_rot[gen], w_pos[gen, 0] = blend_residual(g_rot, g_root, key_rot, pos[b, 0], p_rot, p_root,
+                                                           self.blend_frames)
+            gr = GapReport(start=s, key=b, frames=b - s, context=c, junction_pos_cm=0.0, junction_rot_deg=0.0,
                            junction_pos_cm_unblended=float(dp0[-1]), junction_rot_deg_unblended=float(dr0[-1]),
                            typical_pos_cm=float(np.median(dp0[:-1])), typical_rot_deg=float(np.median(dr0[:-1])),
-                           arrival_pos_cm=ap, arrival_rot_deg=ar, blended=bool(blend))
+                           arrival_pos_cm=ap, arrival_rot_deg=ar, blended=bool(blend), model_frames=n)
+            # contacts over the window: the model's where it predicted them, else from foot speeds
+            w_con = contacts_from_positions(global_positions(w_rot, w_pos, parents))
+            w_con[:c][predicted[near]] = cc[predicted[near]]
+            w_con[gen] = g_con
             if foot_ik:
-                win = slice(cs, b + 1)
-                wc = contacts[win].copy()
-                lab = contacts_from_positions(global_positions(rot[win], pos[win], parents))
-                wc[~predicted[win]] = lab[~predicted[win]]
-                editable = np.zeros(b + 1 - cs, dtype=bool)
-                editable[s - cs:b - cs] = True
-                sub = out.slice(cs, b + 1)
-                sub.rotations = rot[win]
-                sub.positions = pos[win]
-                fixed, (before, after) = footik.apply_foot_ik(sub, wc, editable, self.contact_threshold,
+                editable = np.zeros(len(w_rot), dtype=bool)
+                editable[gen] = True
+                sub = Clip(clip.skeleton, w_rot, w_pos, fps=st.fps, keys=~editable, name=clip.name, source=clip.source)
+                fixed, (before, after) = footik.apply_foot_ik(sub, w_con, editable, self.contact_threshold,
                                                               self.ik_blend)
-                rot[s:b] = fixed.rotations[s - cs:b - cs]
+                w_rot[gen] = fixed.rotations[gen]
                 gr.foot_ik, gr.sliding_before_cm, gr.sliding_after_cm = True, before, after
-            dp1, dr1 = _motion(rot[b - 1:b + 1], pos[b - 1:b + 1], parents)
+            dp1, dr1 = _motion(w_rot[-2:], w_pos[-2:], parents)
             gr.junction_pos_cm, gr.junction_rot_deg = float(dp1[-1]), float(dr1[-1])
+            # back onto the source frames strictly between the keys
+            u = (inner - a) / step
+            if step == 1.0:
+                u = (inner - a).astype(np.float64)
+            rot[s:b], pos[s:b] = resample.sample_frames(w_rot, w_pos, u + (c - 1))
+            un = resample.nearest_frames(u, n + 2)
+            contacts[s:b] = w_con[c - 1:][un]
+            predicted[s:b] = True
+            valid[s:b] = True
             report.gaps.append(gr)
             if progress is not None:
                 progress.update(1)
@@ -292,6 +324,7 @@ class Inbetweener:
         if last < T - 1:
             rot[last + 1:], pos[last + 1:] = rot[last], pos[last]
             report.held.append((last + 1, T - 1))
+        rot[keys], pos[keys] = clip.rotations[keys], clip.positions[keys]   # authored keys, bit for bit
         out.keys = keys.copy()
         out.meta = dict(out.meta)
         out.meta["inbetween"] = report.to_dict()

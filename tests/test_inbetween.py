@@ -161,8 +161,12 @@ def test_set_target_restart_in_a_fill_like_loop(tiny_onnx, make_motion):
 def test_fill_errors(tiny_onnx, make_clip):
     ib = Inbetweener(tiny_onnx)
     clip = make_clip(30, 6, keys=[0, 29])
-    with pytest.raises(InputError, match="fps"):
-        ib.fill(clip.copy(fps=24.0))
+    filled, _ = ib.fill(clip.copy(fps=24.0))    # any rate: resampled to the model's 30 fps internally
+    assert filled.fps == 24.0 and filled.num_frames == 30
+    odd = clip.copy()
+    odd.fps = float("nan")
+    with pytest.raises(InputError, match="frame rate"):
+        ib.fill(odd)
     sk = lafan1()
     other = Skeleton(names=["root", "a"], parents=[-1, 0], offsets=np.zeros((2, 3)))
     with pytest.raises(InputError, match="not on the LaFAN1 skeleton"):
