@@ -68,7 +68,8 @@ import numpy as np
 from . import quat
 from .clip import Clip, clips_to_write
 from .errors import InputError
-from .fileio import atomic_path, check_not_input
+from . import limits
+from .fileio import atomic_path, check_not_input, check_sandbox_usd
 from .skeleton import Skeleton
 
 READ_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
@@ -88,13 +89,10 @@ def _pxr():
     return Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
 
-def _tf_message(e: Exception) -> str:
-    """The first quoted message of a Tf.ErrorException, else its text."""
-    text = str(e)
-    m = re.search(r" : '(.*?)'\s*$", text, re.M)
-    if m:
-        return m.group(1)
-    return " ".join(text.split())[:300]
+def _tf_message(e: Exception, replace: dict | None = None) -> str:
+    """The first message of a Tf.ErrorException, one line (safe on non-UTF-8 text)."""
+    from .diagnostics import tf_message
+    return tf_message(e, replace)
 
 
 # --- opening and finding -------------------------------------------------------------
@@ -122,6 +120,8 @@ def _check_file(path: str) -> None:
 def _open_stage(path: str):
     _, Sdf, Tf, Usd, _, _, _ = _pxr()
     _check_file(path)
+    limits.check_file_size(path, os.path.getsize(path))
+    check_sandbox_usd(path)
     # A layer still held open in this process (an earlier read or write of the same
     # file) would be reused from the registry: reload it so the file on disk is read.
     old = Sdf.Layer.Find(str(Path(path).resolve()))
@@ -237,12 +237,17 @@ def _skeleton_info(stage, prim, path: str, time: float) -> _SkelInfo:
     tokens = [str(t) for t in sq.GetJointOrder()]
     if not tokens:
         raise InputError(f"{where}: has no joints")
+    limits.check_joints(where, len(tokens))
     topo = sq.GetTopology()
     ok, why = topo.Validate()
     if not ok:
         raise InputError(f"{where}: invalid joint topology: {why}")
     parents = np.asarray(list(topo.GetParentIndices()), dtype=np.int64)
     J = len(tokens)
+    depth = np.zeros(J, dtype=np.int64)
+    for j in range(J):  # Validate() passed: parents come first
+        depth[j] = depth[parents[j]] + 1 if parents[j] >= 0 else 1
+    limits.check_depth(where, int(depth.max()))
     warn: list[str] = []
 
     rest = skel.GetRestTransformsAttr().Get()
@@ -363,15 +368,20 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
         start = end = 0.0
     if not (np.isfinite(start) and np.isfinite(end)) or end < start:
         raise InputError(f"{path}: time code range [{start}, {end}] is empty")
-    tcps = float(stage.GetTimeCodesPerSecond())
-    T = int(np.floor(end - start + 1e-6)) + 1
-    if T > 10_000_000:
-        raise InputError(f"{path}: time code range [{start:g}, {end:g}] has {T} frames; check startTimeCode/endTimeCode")
+    tcps = limits.check_fps(f"{path}: timeCodesPerSecond", stage.GetTimeCodesPerSecond())
+    span = end - start
+    if not np.isfinite(span) or span + 1 > limits.MAX_FRAMES:
+        raise InputError(f"{path}: time code range [{start:g}, {end:g}] has more than {limits.MAX_FRAMES:,} frames "
+                         f"(the limit); check startTimeCode/endTimeCode")
+    T = int(np.floor(span + 1e-6)) + 1
+    limits.check_frames(f"{path}: time code range [{start:g}, {end:g}]", T, 1, tcps)
     times = start + np.arange(T, dtype=np.float64)
 
     info = _skeleton_info(stage, skel_prim, path, start)
     off = 1 if info.synthetic_root else 0
+    limits.check_frames(f"{path}: time code range [{start:g}, {end:g}]", T, len(info.names), tcps)
     anim_tokens = [str(t) for t in (anim.GetJointsAttr().Get() or [])]
+    limits.check_joints(where, len(anim_tokens))
     index = {t: i + off for i, t in enumerate(info.tokens)}
     src = np.array([i for i, t in enumerate(anim_tokens) if t in index], dtype=np.int64)
     dst = np.array([index[anim_tokens[i]] for i in src], dtype=np.int64)
@@ -411,6 +421,7 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
         if not np.isfinite(t).all():
             f, j = np.argwhere(~np.isfinite(t).all(axis=-1))[0]
             raise InputError(f"{where}: non-finite translation at time code {times[f]:g}, joint {anames[j]!r}")
+        limits.check_values(f"{where}: translations", t, "translation")
         pos[:, dst] = t
     warn = list(info.warnings)
     if scales is not None and not np.allclose(scales[np.isfinite(scales)], 1.0, atol=1e-3):
@@ -431,7 +442,10 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
     stored = anim_prim.GetCustomDataByKey(KEYS_CUSTOM_DATA)
     key_times = None
     if stored is not None:
-        kt = np.asarray(list(stored), dtype=np.float64)
+        try:
+            kt = np.asarray(list(stored), dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            kt = np.zeros(0)  # not a list of numbers
         if kt.size and np.isfinite(kt).all() and (kt >= start - 1e-6).all() and (kt <= end + 1e-6).all():
             key_times = kt
         else:
@@ -608,9 +622,13 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
 
     T_max = max(c.num_frames for c in clips)
     with atomic_path(path) as tmp:
-        layer = Sdf.Layer.CreateNew(str(tmp))
+        try:
+            layer = Sdf.Layer.CreateNew(str(tmp))
+        except Tf.ErrorException as e:
+            layer = None
+            why = _tf_message(e, {tmp: path})
         if layer is None:
-            raise InputError(f"{path}: cannot create a USD layer at {tmp}")
+            raise InputError(f"{path}: cannot create a USD layer ({why if 'why' in locals() else 'no space or permission?'})")
         try:
             if template is not None:
                 rel = os.path.relpath(Path(template).resolve(), path.resolve().parent)
@@ -666,7 +684,7 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
                 author(clips[0])
             layer.Save()
         except Tf.ErrorException as e:
-            raise InputError(f"{path}: cannot write USD: {_tf_message(e)}") from None
+            raise InputError(f"{path}: cannot write USD: {_tf_message(e, {tmp: path})}") from None
         finally:
             stage = None
             layer = None

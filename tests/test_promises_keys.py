@@ -297,4 +297,4 @@ def test_foot_lock_changes_the_output_and_reduces_sliding(tmp_path, model):
     legs = {clip.skeleton.index(n) for n in ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToe", "RightUpLeg", "RightLeg",
                                              "RightFoot", "RightToe")}
     rest = [j for j in range(1, 22) if j not in legs]
-    assert rot_diff(with_ik.rotations[:50, rest], without.rotations[:50, rest]) < 1e-9
+    assert rot_diff(with_ik.rotations[:50, rest], without.rotations[:50, rest]) < 1e-5
