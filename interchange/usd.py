@@ -58,7 +58,6 @@ Writing (``.usda`` or ``.usdc``/``.usd`` by extension; ``.usdz`` is refused)
 from __future__ import annotations
 
 import os
-import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -622,13 +621,13 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
 
     T_max = max(c.num_frames for c in clips)
     with atomic_path(path) as tmp:
+        why = "no space or no permission?"
         try:
             layer = Sdf.Layer.CreateNew(str(tmp))
         except Tf.ErrorException as e:
-            layer = None
-            why = _tf_message(e, {tmp: path})
+            layer, why = None, _tf_message(e, {tmp: path})
         if layer is None:
-            raise InputError(f"{path}: cannot create a USD layer ({why if 'why' in locals() else 'no space or permission?'})")
+            raise InputError(f"{path}: cannot create a USD layer ({why})")
         try:
             if template is not None:
                 rel = os.path.relpath(Path(template).resolve(), path.resolve().parent)
