@@ -63,7 +63,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import quat
+from . import limits, quat
 from .clip import Clip, clips_to_write
 from .errors import InputError
 from .fileio import atomic_open, check_not_input
@@ -124,9 +124,22 @@ def _parse_glb(raw: bytes, path) -> tuple[dict, bytes | None]:
     return _parse_json(js, path), bin_
 
 
+def _no_constant(name):
+    raise json.JSONDecodeError(f"{name} is not JSON (glTF numbers are finite)", name, 0)
+
+
+def _finite_float(s):
+    v = float(s)
+    if not np.isfinite(v):
+        raise json.JSONDecodeError(f"number {s[:40]} is out of range", s, 0)
+    return v
+
+
 def _parse_json(data: bytes, path) -> dict:
     try:
-        doc = json.loads(data.decode("utf-8-sig"))
+        doc = json.loads(data.decode("utf-8-sig"), parse_constant=_no_constant, parse_float=_finite_float)
+    except RecursionError:
+        raise InputError(f"{path}: the glTF JSON is nested too deeply") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         from .formats import describe_content
         raise InputError(f"{path}: not glTF JSON ({describe_content(data[:64])}; {e})") from None
@@ -175,6 +188,7 @@ def _load(path) -> _Doc:
     if ext not in EXTENSIONS:
         raise InputError(f"{path}: not a glTF file name (expected .gltf or .glb)")
     try:
+        limits.check_file_size(path, p.stat().st_size)
         raw = p.read_bytes()
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
@@ -191,6 +205,7 @@ def _load(path) -> _Doc:
     for i, b in enumerate(_list(gltf, "buffers", path)):
         what = f"buffer {i}"
         n = _int(b.get("byteLength"), f"{what} byteLength", path)
+        limits.check_buffer_size(path, n, what)
         uri = b.get("uri")
         if uri is None:
             if not (i == 0 and bin_chunk is not None):
@@ -282,6 +297,7 @@ def _accessor(doc: _Doc, index, what: str) -> np.ndarray:
         raise InputError(f"{doc.path}: {what} has unknown type {atype!r}")
     dtype, ncomp = _COMPONENTS[ctype], _NCOMP[atype]
     count = _int(acc.get("count"), f"{what} count", doc.path)
+    limits.check_buffer_size(doc.path, count * ncomp * 8, f"{what} of {count:,} elements")
     if "bufferView" in acc:
         off = _int(acc.get("byteOffset", 0), f"{what} byteOffset", doc.path)
         data = _read_elements(doc, acc["bufferView"], off, count, dtype, ncomp, what).astype(np.float64)
@@ -352,14 +368,20 @@ def _parents_of(doc: _Doc) -> dict:
             if c in parent or c == i:
                 raise InputError(f"{doc.path}: node {c} has more than one parent (not a tree)")
             parent[c] = i
-    # Cycles: every chain must end within len(nodes) steps.
+    # Depth of every node, each visited once (linear); a chain that comes back is a cycle.
+    depth: dict[int, int] = {}
     for i in range(len(nodes)):
-        p, steps = parent.get(i), 0
-        while p is not None:
-            steps += 1
-            if steps > len(nodes):
+        chain, p = [], i
+        while p is not None and p not in depth:
+            if len(chain) > len(nodes):
                 raise InputError(f"{doc.path}: the node hierarchy has a cycle through node {i}")
+            chain.append(p)
             p = parent.get(p)
+        d = depth[p] if p is not None else 0
+        for q in reversed(chain):
+            d += 1
+            depth[q] = d
+        limits.check_depth(doc.path, d, "node hierarchy")
     return parent
 
 
@@ -557,8 +579,25 @@ def _sample(frames_k: np.ndarray, values: np.ndarray, interp: str, nframes: int,
     return v[i] + (v[i + 1] - v[i]) * u[:, None]
 
 
+_MALFORMED = (AttributeError, TypeError, ValueError, KeyError, IndexError, OverflowError, RecursionError)
+
+
+def _malformed(path, e: Exception) -> InputError:
+    return InputError(f"{path}: malformed glTF (a value of the wrong type or out of range: "
+                      f"{' '.join(str(e).split())[:120] or type(e).__name__})")
+
+
 def read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     """Read one glTF animation of one skin as a Clip (cm, Y up, w-first)."""
+    try:
+        return _read_gltf(path, animation, fps)
+    except InputError:
+        raise
+    except _MALFORMED as e:  # wrong JSON types anywhere (a string for a node list, ...)
+        raise _malformed(path, e) from None
+
+
+def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     doc = _load(path)
     path = str(path)
     ai = _pick_animation(doc, animation)
@@ -624,16 +663,15 @@ def read_gltf(path, animation=None, fps: float | None = None) -> Clip:
             fps, w = _infer_fps(all_t)
             if w:
                 warn.append(w)
-    fps = float(fps)
-    if not (np.isfinite(fps) and fps > 0):
-        raise InputError(f"{path}: fps {fps} is not positive")
+    fps = limits.check_fps(f"{path}: animation {aname!r}", fps)
+    limits.check_duration(f"{where} (key times {t0:g} to {float(all_t[-1]):g} s)", float(all_t[-1]) - t0)
 
     def to_frames(t):
         x = (t - t0) * fps
         r = np.rint(x)
         return np.where(np.abs(x - r) < _ALIGN_TOL, r, x)
 
-    T = int(np.rint((all_t[-1] - t0) * fps)) + 1
+    T = limits.check_frames(where, int(np.rint((all_t[-1] - t0) * fps)) + 1, len(rig.nodes), fps)
     rot = np.repeat(rig.rest_q[None], T, axis=0)
     pos = np.repeat(rig.rest_t[None], T, axis=0)
     for j, prop, t, out, interp in chans:
@@ -916,6 +954,17 @@ def _write_file(g: dict, blob: _Blob, path: Path) -> None:
 
 def write_gltf(clip: Clip, path, template=None, variations=None, animation_name: str = "inbetween") -> None:
     """Write ``clip`` (or ``variations``) as glTF 2.0; see the module docstring."""
+    try:
+        _write_gltf(clip, path, template, variations, animation_name)
+    except InputError:
+        raise
+    except _MALFORMED as e:
+        if template is None:
+            raise
+        raise _malformed(template, e) from None
+
+
+def _write_gltf(clip: Clip, path, template=None, variations=None, animation_name: str = "inbetween") -> None:
     path = Path(path)
     if path.suffix.lower() not in EXTENSIONS:
         raise InputError(f"{path}: cannot write glTF with extension {path.suffix!r}; use .gltf or .glb")
