@@ -94,7 +94,10 @@ def resample(clip: Clip, fps: float) -> Clip:
     if abs(clip.fps - fps) < 1e-6 or clip.num_frames < 2:
         return clip.copy(fps=float(fps))
     duration = (clip.num_frames - 1) / clip.fps
-    n = int(np.floor(duration * fps + 1e-6)) + 1
+    from .limits import check_duration, check_frames
+    check_duration(clip.source or "clip", duration)
+    n = check_frames(f"{clip.source or 'clip'}: resampled to {fps:g} fps", np.floor(duration * fps + 1e-6) + 1,
+                     clip.skeleton.num_joints)
     x = np.minimum(np.arange(n) / fps * clip.fps, clip.num_frames - 1)   # positions on the old frame axis
     rot, pos = sample_frames(clip.rotations, clip.positions, x)
     keys = np.zeros(n, dtype=bool)
