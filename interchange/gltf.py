@@ -637,6 +637,8 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
             k = int(np.argwhere(~np.isfinite(out).all(axis=1))[0][0])
             raise InputError(f"{where}: non-finite {prop} value at key {k} of sampler {si} "
                              f"(joint {rig.names[index[node]]!r})")
+        if prop == "translation":
+            limits.check_values(f"{where}: sampler {si} output", out, "translation")
         if prop == "rotation":
             vals = out if interp != "CUBICSPLINE" else out[1::3]
             n = np.linalg.norm(vals, axis=1)
