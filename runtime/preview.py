@@ -30,6 +30,7 @@ GROUND_COLOUR = "#c8c8c8"
 STRIP_PANELS = 8              # default number of panels in a .png strip
 PANELS_PER_ROW = 8
 GIF_MAX_FRAMES = 300          # longer clips are drawn at a stride
+GIF_MIN_DELAY_S = 0.02        # GIF players show delays under 2 cs as 10 cs: faster clips get a stride
 AZIMUTH_DEG, ELEVATION_DEG = 35.0, 12.0
 GRID_CM = 50.0
 
@@ -63,8 +64,9 @@ def _camera(az_deg: float = AZIMUTH_DEG, el_deg: float = ELEVATION_DEG):
 def _pick_frames(clip: Clip, frames, ext: str) -> list[int]:
     T = clip.num_frames
     if frames is None:
-        if ext == ".gif":
-            return list(range(0, T, max(1, int(np.ceil(T / GIF_MAX_FRAMES)))))
+        if ext == ".gif":   # at most 300 frames, each shown at least 2 cs (players slow down shorter delays)
+            stride = max(1, int(np.ceil(T / GIF_MAX_FRAMES)), int(np.ceil(clip.fps * GIF_MIN_DELAY_S - 1e-9)))
+            return list(range(0, T, stride))
         frames = STRIP_PANELS
     if isinstance(frames, (int, np.integer)) and not isinstance(frames, bool):
         n = int(frames)
@@ -198,26 +200,38 @@ def preview(clip: Clip, out_path, frames: int | Sequence[int] | None = None, tit
         return picked
 
     try:
-        import PIL  # noqa: F401
-        from matplotlib.animation import PillowWriter
+        from PIL import Image
     except ImportError:
         raise InputError(f"{out_path}: writing a .gif preview needs pillow (pip install pillow); "
                          "or write a .png strip instead") from None
     fig = Figure(figsize=(3.2, 4.0), dpi=80)
-    FigureCanvasAgg(fig)
+    canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     fig.subplots_adjust(left=0.02, right=0.98, bottom=0.06, top=0.88)
     fig.suptitle(heading, fontsize=9)
     fig.text(0.02, 0.01, legend, fontsize=6, color="#555555", ha="left", va="bottom")
-    stride = picked[1] - picked[0] if len(picked) > 1 else 1
-    fps = max(1.0, float(clip.fps) / max(1, stride))
-    writer = PillowWriter(fps=fps)
+    images = []
+    for f in picked:
+        drawer.draw(ax, f)
+        canvas.draw()
+        images.append(Image.fromarray(np.asarray(canvas.buffer_rgba())[..., :3].copy()))
+    durations = gif_durations_ms(picked, clip.fps)
     with atomic_path(out_path) as tmp:
-        with writer.saving(fig, str(tmp), dpi=fig.dpi):
-            for f in picked:
-                drawer.draw(ax, f)
-                writer.grab_frame()
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0,
+                       disposal=1, optimize=False)
     return picked
+
+
+def gif_durations_ms(frames: Sequence[int], fps: float) -> list[int]:
+    """How long each drawn frame shows in a GIF, in ms, so that the animation plays at the
+    clip's real speed: GIF delays are whole centiseconds, so each frame gets the rounded
+    time to the next drawn frame with the rounding error carried on (the total is the
+    clip's real duration to within 10 ms; the last frame lasts one stride)."""
+    f = np.asarray(list(frames), dtype=np.float64)
+    stride = f[1] - f[0] if len(f) > 1 else 1.0
+    ends = np.append(f[1:], f[-1] + stride) / float(fps)            # seconds at which each frame ends
+    cs = np.rint(ends * 100.0) - np.rint(np.append(f[:1] / float(fps), ends[:-1]) * 100.0)
+    return [int(10 * max(c, 1)) for c in cs]
 
 
 def cmd_preview(args) -> int:

@@ -88,3 +88,24 @@ def test_cmd_preview(tmp_path, make_clip, capsys):
         cmd_preview(argparse.Namespace(file=str(src), output=str(tmp_path / "take.mp4"), frames=None))
     with pytest.raises(InputError, match="no such file"):
         cmd_preview(argparse.Namespace(file=str(tmp_path / "missing.bvh"), output=str(out), frames=None))
+
+
+@pytest.mark.parametrize("fps", [24.0, 30000 / 1001, 60.0, 120.0])
+def test_gif_plays_at_the_clips_real_speed(tmp_path, make_clip, fps):
+    """The GIF's delays (whole centiseconds) add up to the clip's duration, and no frame is
+    shorter than 2 cs (players stretch shorter delays to 10 cs)."""
+    pytest.importorskip("PIL")
+    from PIL import Image
+    n = int(fps / 2)
+    clip = make_clip(n + 1, seed=2, keys=[0, n], fps=fps)   # half a second and one frame
+    out = tmp_path / "speed.gif"
+    drawn = preview(clip, out)
+    with Image.open(out) as im:
+        delays = []
+        for k in range(im.n_frames):
+            im.seek(k)
+            delays.append(im.info["duration"])
+    stride = drawn[1] - drawn[0]
+    assert sum(delays) == pytest.approx(1000.0 * len(drawn) * stride / fps, abs=10.0)
+    assert min(delays) >= 20
+    assert stride == (1 if fps < 50 else int(np.ceil(fps / 50)))
