@@ -570,27 +570,50 @@ class Stepper:
         return d
 
     def restore(self, state: dict) -> Handle:
-        """A new handle from :meth:`save`'s dict (the dict is copied, not shared)."""
+        """A new handle from :meth:`save`'s dict (the dict is copied, not shared). The
+        state is validated: shapes, finite values, unit yaw quaternions (the canonical
+        frame of each row), whole non-negative frame counts and signs of +-1."""
+        if not isinstance(state, dict):
+            raise InputError(f"saved state must be the dict returned by Stepper.save, not {type(state).__name__}")
         try:
-            if int(state["contract_version"]) != CONTRACT_VERSION:
-                raise InputError(f"saved state has contract_version {int(state['contract_version'])}, "
-                                 f"this runtime {CONTRACT_VERSION}")
-            if int(state["hidden"]) != self.hidden:
-                raise InputError(f"saved state comes from a model with LSTM width {int(state['hidden'])}; "
-                                 f"this model has {self.hidden}")
-            B = int(np.asarray(state["rot"]).shape[0])
-            h = self._new_handle(B, bool(state["batched"]))
-            for k in Handle._IN + ("frames_left", "frames_done", "yaw", "origin", "sign"):
-                v = np.asarray(state[k])
-                dst = getattr(h, k)
-                if v.shape != dst.shape:
-                    raise InputError(f"saved state: '{k}' has shape {v.shape}, expected {dst.shape}")
-                if not np.isfinite(v).all():
-                    raise InputError(f"saved state: '{k}' has non-finite values")
-                dst[...] = v
-            h._set_frame(h.yaw.copy(), h.origin.copy())
+            return self._restore(state)
         except KeyError as e:
             raise InputError(f"saved state lacks {e}; pass the dict returned by Stepper.save") from None
+        except InputError:
+            raise
+        except (TypeError, ValueError, OverflowError, IndexError) as e:  # strings, objects, ragged arrays, ...
+            raise InputError(f"saved state is malformed ({' '.join(str(e).split())[:120]}); "
+                             "pass the dict returned by Stepper.save") from None
+
+    def _restore(self, state: dict) -> Handle:
+        if int(state["contract_version"]) != CONTRACT_VERSION:
+            raise InputError(f"saved state has contract_version {int(state['contract_version'])}, "
+                             f"this runtime {CONTRACT_VERSION}")
+        if int(state["hidden"]) != self.hidden:
+            raise InputError(f"saved state comes from a model with LSTM width {int(state['hidden'])}; "
+                             f"this model has {self.hidden}")
+        B = int(np.asarray(state["rot"]).shape[0])
+        h = self._new_handle(B, bool(state["batched"]))
+        for k in Handle._IN + ("frames_left", "frames_done", "yaw", "origin", "sign"):
+            v = np.asarray(state[k])
+            dst = getattr(h, k)
+            if v.shape != dst.shape:
+                raise InputError(f"saved state: '{k}' has shape {v.shape}, expected {dst.shape}")
+            if v.dtype.kind not in "biuf":
+                raise InputError(f"saved state: '{k}' holds {v.dtype} values, not numbers")
+            if not np.isfinite(v).all():
+                raise InputError(f"saved state: '{k}' has non-finite values")
+            dst[...] = v
+        n = np.linalg.norm(h.yaw, axis=-1)
+        if (np.abs(n - 1.0) >= UNIT_TOL).any():
+            raise InputError(f"saved state: 'yaw' is not a unit quaternion (|q| = {n[np.argmax(np.abs(n - 1.0))]:.6g})")
+        if (np.abs(h.yaw[:, 1]) > 1e-6).any() or (np.abs(h.yaw[:, 3]) > 1e-6).any():
+            raise InputError("saved state: 'yaw' is not a rotation about the vertical (Y) axis")
+        if (h.frames_left < 0).any() or (h.frames_done < 0).any():
+            raise InputError("saved state: negative frame counts")
+        if not np.isin(h.sign, (-1.0, 1.0)).all():
+            raise InputError("saved state: 'sign' must hold +1 or -1 per joint")
+        h._set_frame(h.yaw / n[:, None], h.origin.copy())
         return h
 
     def stack(self, handles) -> Handle:
@@ -633,7 +656,15 @@ class Stepper:
 
     def extract(self, batch: Handle, index: int) -> Handle:
         """Row ``index`` of a batched handle as a new single handle (a copy)."""
-        i = int(index)
+        if not isinstance(batch, Handle):
+            raise InputError(f"extract needs a Handle, not {type(batch).__name__}")
+        try:
+            i = int(index)
+        except (TypeError, ValueError):
+            raise InputError(f"row {index!r} is not an integer") from None
+        if not -batch.batch <= i < batch.batch:
+            raise InputError(f"row {index} is outside the batch of {batch.batch}")
+        i %= batch.batch
         s = self.save(batch)
         d = {k: (v[i:i + 1] if v.ndim else v) for k, v in s.items()}
         d["batched"] = np.array(False)
