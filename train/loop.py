@@ -142,9 +142,9 @@ def compute_stats(rot, root, contacts, max_offset: int = 30) -> dict:
 # ---------------------------------------------------------------- checkpoints
 
 def save_checkpoint(path: Path, state: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    from usdinbetween.interchange.fileio import atomic_path
+    with atomic_path(path, suffix=".tmp") as tmp:   # a failed save leaves no temporary file
+        torch.save(state, tmp)
 
 
 def load_checkpoint(path, map_location="cpu") -> dict:
