@@ -1,4 +1,5 @@
-"""The runtime works where PyTorch cannot be imported, and never imports it."""
+"""The runtime works where PyTorch cannot be imported, and never imports it: every module
+of interchange/ and runtime/ is imported with torch blocked, then the runtime is run."""
 from __future__ import annotations
 
 import os
@@ -25,8 +26,16 @@ SCRIPT = textwrap.dedent("""
     else:
         raise SystemExit("the torch blocker does not work")
 
+    import pkgutil, importlib
     import numpy as np
-    import usdinbetween.runtime
+    import usdinbetween.interchange, usdinbetween.interchange.rigmap, usdinbetween.runtime
+    # every module of interchange/ and runtime/, imported with torch blocked
+    imported = []
+    for pkg in (usdinbetween.interchange, usdinbetween.interchange.rigmap, usdinbetween.runtime):
+        for m in pkgutil.iter_modules(pkg.__path__, pkg.__name__ + "."):
+            importlib.import_module(m.name)
+            imported.append(m.name)
+    assert len(imported) >= 20 and "usdinbetween.interchange.formats" in imported, imported
     import usdinbetween.runtime.bench
     import usdinbetween.runtime.canonical
     import usdinbetween.runtime.footik
@@ -70,8 +79,7 @@ def any_model(request, contract_model):
 
 
 def test_runtime_runs_without_torch(any_model, tmp_path):
-    env = dict(os.environ)
-    env.pop("PYTHONPATH", None)
+    env = dict(os.environ)   # PYTHONPATH kept: it may point at the checkout under test
     res = subprocess.run([sys.executable, "-c", SCRIPT, str(any_model)], capture_output=True, text=True,
                          env=env, cwd=tmp_path, timeout=120)
     assert res.returncode == 0, res.stdout + res.stderr
