@@ -6,6 +6,9 @@ reader or writer (``read_usd(skeleton_path=, animation=)``, ``read_gltf(animatio
 fps=)``, ``write_usd(variations=, animation_name=)``, ``write_gltf(variations=,
 animation_name=)``, ``write_bvh(channels=, precision=)``).
 
+``list_animations(path)`` names every animation of a file (``animation=`` on read picks one
+by name); ``split_animation("walk.glb:Run")`` parses the command line's ``FILE:NAME``.
+
 A file whose content is not what its extension says is refused with a message naming
 what the content looks like. A ``template`` of another format family than the output
 is ignored (the output is then written standalone); BVH takes no template.
@@ -113,12 +116,46 @@ def read_clip(path, **opts) -> Clip:
     _check_content(p, fam)
     if fam == "bvh":
         from .bvh import read_bvh
+        animation = opts.pop("animation", None)
+        if animation is not None and str(animation) not in (p.stem, "0"):
+            raise InputError(f"{path}: no animation named {str(animation)!r}; a BVH file holds one animation "
+                             f"({p.stem!r})")
         return read_bvh(path, **opts)
     if fam == "usd":
         from .usd import read_usd
         return read_usd(path, **opts)
     from .gltf import read_gltf
     return read_gltf(path, **opts)
+
+
+def list_animations(path) -> tuple[list[str], int | None]:
+    """The names of the animations in a file, and the index of the one read by default
+    (glTF: the first; USD: the SkelAnimation bound to the Skeleton, None when none is;
+    BVH: the file's one clip, named after the file)."""
+    p = Path(path)
+    fam = family(p)
+    if fam is None:
+        raise InputError(f"{path}: unsupported file type {p.suffix or '(no extension)'!r}; "
+                         f"expected one of {', '.join(READ_EXTENSIONS)}")
+    if not p.is_file():
+        raise InputError(f"{path}: no such file")
+    _check_content(p, fam)
+    if fam == "bvh":
+        return [p.stem], 0
+    if fam == "usd":
+        from .usd import animation_names
+        return animation_names(path)
+    from .gltf import animation_names
+    return animation_names(path)
+
+
+def split_animation(spec: str) -> tuple[str, str | None]:
+    """``FILE:NAME`` -> (FILE, NAME) when FILE has a clip file's extension; else (spec, None).
+    A drive letter (``C:\\x.glb``) is not taken for a name."""
+    head, sep, tail = str(spec).rpartition(":")
+    if sep and tail and Path(head).suffix.lower() in READ_EXTENSIONS and Path(tail).suffix.lower() not in READ_EXTENSIONS:
+        return head, tail
+    return str(spec), None
 
 
 def write_clip(clip: Clip, path, template=None, **opts) -> None:

@@ -35,7 +35,9 @@ Writing
     ``.gltf`` gets one embedded base64 buffer, ``.glb`` one BIN chunk. With ``template``
     (the original glTF): everything is kept (the template's buffers are merged into the
     one output buffer, relative image URIs are re-anchored at the output's folder) and
-    the animation named ``animation_name`` is added, or replaced when one has that name,
+    the animation named ``animation_name`` is added, or replaced when one has that name
+    (``replace=True``: the clip replaces the animation it was read from, in place, under
+    that animation's own name, keeping its channels on nodes the clip does not animate),
     targeting the template's joint nodes (matrix joint nodes are rewritten as TRS, which
     animated nodes require). Without template: a minimal valid skinned asset: one node
     per joint with its rest TRS, a skin with column-major inverse bind matrices, and a
@@ -514,7 +516,18 @@ def _pick_animation(doc: _Doc, animation):
         return hits[0]
     if isinstance(animation, str) and animation.isdigit() and int(animation) < len(anims):
         return int(animation)
+    if isinstance(animation, str) and animation.startswith("#") and animation[1:].isdigit() \
+            and int(animation[1:]) < len(anims):
+        return int(animation[1:])
     raise InputError(f"{doc.path}: no animation named {animation!r}; animations: {names}")
+
+
+def animation_names(path) -> tuple[list[str], int]:
+    """The names of the file's animations (``#i`` for an unnamed one) and the index read
+    by default (0)."""
+    doc = _load(path)
+    anims = _list(doc.gltf, "animations", doc.path)
+    return [(a.get("name") if isinstance(a, dict) and a.get("name") else f"#{i}") for i, a in enumerate(anims)], 0
 
 
 def _targets(anim: dict) -> list[int]:
@@ -901,7 +914,7 @@ def _standalone(clip: Clip) -> tuple[dict, _Blob, list[int]]:
 
 
 def _add_animation(g: dict, blob: _Blob, clip: Clip, name: str, nodes: list[int], fq, ft_cm, fs,
-                   time_offset: float) -> None:
+                   time_offset: float, at: int | None = None) -> None:
     rot, pos = _node_space(clip, fq, ft_cm, fs)
     T = clip.num_frames
     times = (time_offset + np.arange(T) / clip.fps).astype(np.float32)
@@ -925,9 +938,28 @@ def _add_animation(g: dict, blob: _Blob, clip: Clip, name: str, nodes: list[int]
             channels.append({"sampler": len(samplers) - 1, "target": {"node": int(node), "path": prop}})
     keys = [int(k) for k in np.nonzero(clip.keys)[0]]
     anims = g.setdefault("animations", [])
+    new = {"name": name, "channels": channels, "samplers": samplers,
+           "extras": {EXTRAS_KEY: {"fps": float(clip.fps), "keys": keys}}}
+    if at is not None and 0 <= at < len(anims) and isinstance(anims[at], dict):
+        # Replace the source animation in place; keep its channels on anything not written
+        # here (other nodes, scale, morph weights) and its other extras.
+        old = anims[at]
+        written = {(int(n), p) for n in nodes for p in ("translation", "rotation")}
+        old_samplers = old.get("samplers") or []
+        for ch in old.get("channels") or []:
+            tgt = ch.get("target") or {}
+            si = ch.get("sampler")
+            if (tgt.get("node"), tgt.get("path")) in written or not isinstance(si, int) or not 0 <= si < len(old_samplers):
+                continue
+            new["samplers"].append(old_samplers[si])
+            new["channels"].append({**ch, "sampler": len(new["samplers"]) - 1})
+        extras = dict(old.get("extras") or {}) if isinstance(old.get("extras"), dict) else {}
+        extras[EXTRAS_KEY] = new["extras"][EXTRAS_KEY]
+        new["extras"] = extras
+        anims[at] = new
+        return
     anims[:] = [a for a in anims if a.get("name") != name]
-    anims.append({"name": name, "channels": channels, "samplers": samplers,
-                  "extras": {EXTRAS_KEY: {"fps": float(clip.fps), "keys": keys}}})
+    anims.append(new)
 
 
 def _write_file(g: dict, blob: _Blob, path: Path) -> None:
@@ -954,10 +986,14 @@ def _write_file(g: dict, blob: _Blob, path: Path) -> None:
         f.write(out)
 
 
-def write_gltf(clip: Clip, path, template=None, variations=None, animation_name: str = "inbetween") -> None:
-    """Write ``clip`` (or ``variations``) as glTF 2.0; see the module docstring."""
+def write_gltf(clip: Clip, path, template=None, variations=None, animation_name: str = "inbetween",
+               replace: bool = False) -> None:
+    """Write ``clip`` (or ``variations``) as glTF 2.0; see the module docstring.
+    ``replace`` with ``template`` the file the clip was read from: the clip replaces the
+    animation it was read from, in place and under its name (``variations``: the first
+    one does, the others are added as ``<name>_1``, ``<name>_2``, ...)."""
     try:
-        _write_gltf(clip, path, template, variations, animation_name)
+        _write_gltf(clip, path, template, variations, animation_name, replace)
     except InputError:
         raise
     except _MALFORMED as e:
@@ -966,7 +1002,8 @@ def write_gltf(clip: Clip, path, template=None, variations=None, animation_name:
         raise _malformed(template, e) from None
 
 
-def _write_gltf(clip: Clip, path, template=None, variations=None, animation_name: str = "inbetween") -> None:
+def _write_gltf(clip: Clip, path, template=None, variations=None, animation_name: str = "inbetween",
+                replace: bool = False) -> None:
     path = Path(path)
     if path.suffix.lower() not in EXTENSIONS:
         raise InputError(f"{path}: cannot write glTF with extension {path.suffix!r}; use .gltf or .glb")
@@ -991,7 +1028,13 @@ def _write_gltf(clip: Clip, path, template=None, variations=None, animation_name
     else:
         g, blob, nodes = _standalone(clip)
         fq, ft_cm, fs = quat.identity(), np.zeros(3), 1.0
-    names = [animation_name] if not variations else [f"{animation_name}_{k}" for k in range(len(clips))]
-    for name, c in zip(names, clips):
-        _add_animation(g, blob, c, name, nodes, fq, ft_cm, fs, time_offset)
+    at = None
+    if replace and same_file and isinstance(clip.meta.get("animation"), int):
+        at = clip.meta["animation"]
+        animation_name = str(clip.meta.get("animation_name") or animation_name)
+        names = [animation_name] + [f"{animation_name}_{k}" for k in range(1, len(clips))]
+    else:
+        names = [animation_name] if not variations else [f"{animation_name}_{k}" for k in range(len(clips))]
+    for k, (name, c) in enumerate(zip(names, clips)):
+        _add_animation(g, blob, c, name, nodes, fq, ft_cm, fs, time_offset, at=at if k == 0 else None)
     _write_file(g, blob, path)

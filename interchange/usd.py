@@ -46,6 +46,12 @@ Writing (``.usda`` or ``.usdc``/``.usd`` by extension; ``.usdz`` is refused)
     A sublayer (rather than a reference) keeps every prim at its own path, so bindings and
     relationships in the template still resolve.
 
+    ``replace=True`` (the template is the stage the clip was read from): instead of a new
+    child, the clip is authored over the SkelAnimation it was read from, at the same prim
+    path, so the filled clip replaces its sparse source under its own name; the template's
+    other SkelAnimations are untouched (with ``variations``, variants ``<name>_<k>`` each
+    author that prim).
+
     ``variations``: a list of clips written as a variant set ``clip`` on the Skeleton prim,
     variants ``f"{animation_name}_{k}"``, each defining its own ``<animation_name>``
     SkelAnimation child and setting skel:animationSource (also authored outside the
@@ -311,9 +317,16 @@ def _bound_animation(stage, skel_prim, path: str, animation=None):
     anims = _all_of(stage, "SkelAnimation")
     listing = ", ".join(str(p.GetPath()) for p in anims[:20]) or "none"
     if animation is not None:
-        prim = stage.GetPrimAtPath(str(animation))
+        name = str(animation)
+        prim = stage.GetPrimAtPath(name) if name.startswith("/") else None
+        if not prim:
+            hits = [p for p in anims if p.GetName() == name]
+            if len(hits) > 1:
+                raise InputError(f"{path}: {len(hits)} SkelAnimations are named {name!r} "
+                                 f"({', '.join(str(p.GetPath()) for p in hits[:8])}); give the prim path")
+            prim = hits[0] if hits else None
         if not prim or prim.GetTypeName() != "SkelAnimation":
-            raise InputError(f"{path}: no SkelAnimation prim at {animation} (SkelAnimations in the stage: {listing})")
+            raise InputError(f"{path}: no animation named {name!r} (SkelAnimations in the stage: {listing})")
         return prim
     p = skel_prim
     while p and not p.IsPseudoRoot():
@@ -331,6 +344,19 @@ def _bound_animation(stage, skel_prim, path: str, animation=None):
         p = p.GetParent()
     raise InputError(f"{path}: Skeleton {skel_prim.GetPath()} has no skel:animationSource "
                      f"(SkelAnimations in the stage: {listing}); pass animation=PRIM_PATH")
+
+
+def animation_names(path, skeleton_path=None) -> tuple[list[str], int | None]:
+    """The SkelAnimation prims of a stage (their paths) and the index of the one bound to
+    the Skeleton through skel:animationSource (None when there is none)."""
+    path = str(path)
+    stage = _open_stage(path)
+    anims = [str(p.GetPath()) for p in _all_of(stage, "SkelAnimation")]
+    try:
+        bound = str(_bound_animation(stage, _find_skeleton(stage, path, skeleton_path), path).GetPath())
+    except InputError:
+        bound = None
+    return anims, (anims.index(bound) if bound in anims else None)
 
 
 def _check_quats(q: np.ndarray, where: str, names, times) -> np.ndarray:
@@ -564,9 +590,12 @@ def _template_target(clip: Clip, template: str):
     return stage, prim, info, cidx
 
 
-def write_usd(clip: Clip, path, template=None, variations=None, animation_name: str = "inbetween") -> None:
+def write_usd(clip: Clip, path, template=None, variations=None, animation_name: str = "inbetween",
+              replace: bool = False) -> None:
     """Write ``clip`` (or ``variations`` as a variant set) as a UsdSkel stage; see the
-    module docstring for the layout, the template rule and units."""
+    module docstring for the layout, the template rule and units. ``replace`` with
+    ``template`` the stage the clip was read from: the clip is authored over the
+    SkelAnimation it was read from (same prim path, so same name), in the new layer."""
     _, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt = _pxr()
     path = Path(path)
     ext = path.suffix.lower()
@@ -583,10 +612,15 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
         template = str(template)
         tstage, tprim, info, cidx = _template_target(clip, template)
         taken = {c.GetName() for c in tprim.GetAllChildren()}
-        base, k = anim_name, 1
-        while anim_name in taken:  # never merge into a prim the template already has
-            anim_name, k = f"{base}_{k}", k + 1
         same_file = clip.meta.get("format") == "usd" and clip.meta.get("path") == str(Path(template).resolve())
+        replace_path = None
+        if replace and same_file and isinstance(clip.meta.get("animation_path"), str):
+            rp = tstage.GetPrimAtPath(clip.meta["animation_path"])
+            if rp and rp.GetTypeName() == "SkelAnimation":
+                replace_path = clip.meta["animation_path"]
+        base, k = anim_name, 1
+        while anim_name in taken and replace_path is None:  # never merge into a prim the template already has
+            anim_name, k = f"{base}_{k}", k + 1
         if same_file and isinstance(clip.meta.get("start_time_code"), (int, float)):
             start = float(clip.meta["start_time_code"])
         else:
@@ -608,6 +642,7 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
             default_prim = roots[0].GetName() if roots else None
         del tstage
     else:
+        replace_path = None
         start = 0.0
         fq, ft, fs = quat.identity(), np.zeros(3), 1.0
         synthetic = False
@@ -661,8 +696,17 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
                     layer.defaultPrim = default_prim
                 skel_prim = stage.OverridePrim(skel_path)
             binding = UsdSkel.BindingAPI.Apply(skel_prim)
-            anim_path = Sdf.Path(skel_path).AppendChild(anim_name)
+            anim_path = Sdf.Path(replace_path) if replace_path else Sdf.Path(skel_path).AppendChild(anim_name)
             binding.CreateAnimationSourceRel().SetTargets([anim_path])
+            vset_prim = skel_prim
+            if replace_path and variations and not anim_path.HasPrefix(Sdf.Path(skel_path)):
+                # a variant can only hold opinions below its prim: put the set on the
+                # nearest common ancestor of the Skeleton and the animation
+                common = Sdf.Path(skel_path).GetCommonPrefix(anim_path)
+                if common == Sdf.Path.absoluteRootPath:
+                    raise InputError(f"{template}: the SkelAnimation {anim_path} and Skeleton {skel_path} share no "
+                                     f"ancestor prim to hold the variant set; write variations without a template")
+                vset_prim = stage.OverridePrim(common)
 
             def author(c: Clip):
                 rot, pos = _to_file_space(c, fq, ft, fs, synthetic)
@@ -670,8 +714,9 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
                 _author_animation(stage, layer, anim_path, tokens, rot[:, order], pos[:, order], keys_tc, start)
 
             if variations:
-                vset = skel_prim.GetVariantSets().AddVariantSet("clip")
-                names = [f"{base_name}_{k}" for k in range(len(clips))]
+                vset = vset_prim.GetVariantSets().AddVariantSet("clip")
+                vbase = anim_path.name if replace_path else base_name
+                names = [f"{vbase}_{k}" for k in range(len(clips))]
                 for name, c in zip(names, clips):
                     vset.AddVariant(name)
                     vset.SetVariantSelection(name)

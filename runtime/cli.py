@@ -1,11 +1,14 @@
 """The ``usdinbetween`` command line.
 
     usdinbetween FILE [-o OUT] [--model ONNX] [--rig-map JSON] [--sigma S] [--seed N] [--variations K]
-    usdinbetween transition CLIP_A CLIP_B --frames N [-o OUT]
+    usdinbetween transition CLIP_A[:ANIM] CLIP_B[:ANIM] --frames N [-o OUT]
     usdinbetween convert IN OUT [--rig lafan1|PRESET|JSON]
     usdinbetween convert-dataset SRC OUT [--rig lafan1] [--workers N]
-    usdinbetween info FILE
-    usdinbetween preview FILE -o out.png
+    usdinbetween info FILE [--animation NAME]
+    usdinbetween preview FILE -o out.png [--animation NAME]
+
+Every command reading a clip takes ``--animation NAME`` (``transition``: ``FILE:NAME``);
+clips at any frame rate are filled at the model's 30 fps and written at their own rate.
 
 Bad input exits with status 2 and one line naming the file and the problem.
 """
@@ -46,6 +49,7 @@ def parse_keys(spec: str, n_frames: int, where: str):
             keys[::stride] = True
             keys[-1] = True
             return keys
+        last = -1
         for part in spec.split(","):
             a, _, b = part.partition("-")
             lo, hi = int(a), int(b) if b else int(a)
@@ -53,7 +57,11 @@ def parse_keys(spec: str, n_frames: int, where: str):
                 raise InputError(f"{where}: --keys range {part!r} is out of order")
             if lo < 0 or hi >= n_frames:
                 raise InputError(f"{where}: --keys frame {part!r} is outside the clip's {n_frames} frames")
+            if lo <= last:
+                raise InputError(f"{where}: --keys {part!r} repeats or comes before frame {last}; "
+                                 f"list key frames once, in increasing order")
             keys[lo:hi + 1] = True
+            last = hi
     except InputError:
         raise
     except ValueError:
@@ -113,6 +121,17 @@ def _read_input(a):
     return _read(a.file, **opts)
 
 
+def _read_spec(spec, animation=None, **opts):
+    """Read ``FILE`` or ``FILE:ANIMATION``; ``animation`` applies when the spec names none.
+    Returns (path, clip)."""
+    from usdinbetween.interchange.formats import split_animation
+    path, name = split_animation(spec)
+    name = name if name is not None else animation
+    if name is not None:
+        opts["animation"] = name
+    return path, _read(path, **opts)
+
+
 def cmd_fill(a) -> int:
     from usdinbetween.interchange.fileio import check_not_input
     from usdinbetween.runtime.inbetween import Inbetweener, gaps_of
@@ -142,7 +161,7 @@ def cmd_fill(a) -> int:
     if template and Path(template).suffix.lower()[:4] != out_path.suffix.lower()[:4] and not (
             {Path(template).suffix.lower(), out_path.suffix.lower()} <= {".gltf", ".glb"}):
         template = None  # another format family: write a standalone file
-    kw = {"template": template} if template else {}
+    kw = {"template": template, "replace": True} if template else {}
     if variations > 1:
         kw["variations"] = [c for c, _ in results]
     _write(results[0][0], out_path, **kw)
@@ -168,14 +187,18 @@ def cmd_transition(a) -> int:
     t0 = time.time()
     if a.frames < 1:
         raise InputError(f"--frames must be at least 1 (got {a.frames})")
-    pa, pb = Path(a.clip_a), Path(a.clip_b)
-    out_path = Path(a.output) if a.output else pa.with_name(f"{pa.stem}_to_{pb.stem}{pa.suffix}")
+    from usdinbetween.interchange import formats
+    from usdinbetween.interchange.resample import resample
+    sa, A = _read_spec(a.clip_a)
+    sb, B = _read_spec(a.clip_b)
+    pa, pb = Path(sa), Path(sb)
+    out_path = Path(a.output) if a.output else pa.with_name(
+        f"{pa.stem}_to_{pb.stem if pb != pa else B.name}{pa.suffix}")
     check_not_input(out_path, pa, pb)
-    A, B = _read(pa), _read(pb)
     if A.skeleton.names != B.skeleton.names:
         raise InputError(f"{pb}: its skeleton differs from {pa}'s; both clips must be on the same rig")
-    if abs(A.fps - B.fps) > 1e-6:
-        raise InputError(f"{pb}: {B.fps:g} fps, but {pa} is {A.fps:g} fps")
+    if abs(A.fps - B.fps) > 1e-6 * A.fps:   # B joins A at A's rate
+        B = resample(B, A.fps)
     la, rm = _to_lafan(A, a.rig_map, str(pa))
     lb = rm.to_lafan1(B) if rm else B
     if not a.no_align:
@@ -185,11 +208,13 @@ def cmd_transition(a) -> int:
     rot = np.concatenate([la.rotations, np.repeat(la.rotations[-1:], n, 0), lb.rotations])
     pos = np.concatenate([la.positions, np.repeat(la.positions[-1:], n, 0), lb.positions])
     keys = np.concatenate([np.ones(len(la), bool), np.zeros(n, bool), np.ones(len(lb), bool)])
-    joined = Clip(sk, quat.unroll(rot), pos, fps=la.fps, keys=keys, name=f"{pa.stem}_to_{pb.stem}", source=str(pa))
+    name = f"{A.name or pa.stem}_to_{B.name or pb.stem}"
+    meta = {k: v for k, v in A.meta.items() if k not in ("animation", "animation_name", "animation_path", "inbetween")}
+    joined = Clip(sk, quat.unroll(rot), pos, fps=la.fps, keys=keys, name=name, source=str(pa), meta=meta)
     filled, rep = Inbetweener(a.model).fill(joined, sigma=a.sigma, seed=a.seed, blend=not a.no_blend, foot_ik=not a.no_foot_ik)
     original = joined if rm is None else Clip(A.skeleton, np.concatenate([A.rotations, np.repeat(A.rotations[-1:], n, 0), B.rotations]),
                                               np.concatenate([A.positions, np.repeat(A.positions[-1:], n, 0), B.positions]),
-                                              fps=A.fps, keys=keys, name=joined.name, source=str(pa), meta=A.meta)
+                                              fps=A.fps, keys=keys, name=joined.name, source=str(pa), meta=meta)
     out = _back(filled, rm, original)
     if rm is not None and not a.no_align:
         # B's frames were moved to continue A: carry the moved root back as well
@@ -198,7 +223,12 @@ def cmd_transition(a) -> int:
         out.positions[len(A) + n:] = moved.positions
     if a.only_transition:
         out = out.slice(len(A) - 1, len(A) + n + 1)
-    _write(out, out_path)
+    out.meta = {**out.meta, **meta}
+    kw = {}
+    if formats.family(pa) in ("usd", "gltf") and formats.family(pa) == formats.family(out_path):
+        # keep A's file (meshes, materials, its other animations); the transition is added
+        kw = {"template": str(pa), "animation_name": name}
+    _write(out, out_path, **kw)
     print(f"{pa} + {n} frames + {pb} -> {out_path} ({out.num_frames} frames, {time.time() - t0:.2f} s)")
     return 0
 
@@ -230,7 +260,7 @@ def cmd_convert(a) -> int:
     from usdinbetween.interchange.convert import to_rig
     from usdinbetween.interchange.fileio import check_not_input
     check_not_input(a.output, a.input)
-    clip = _read(a.input)
+    _, clip = _read_spec(a.input, getattr(a, "animation", None))
     out, rm = to_rig(clip, a.rig)
     _write(out, a.output)
     print(f"{a.input} -> {a.output}: {out.num_frames} frames on {out.skeleton.name}"
@@ -248,11 +278,19 @@ def cmd_convert_dataset(a) -> int:
 
 
 def cmd_info(a) -> int:
+    from usdinbetween.interchange import formats
     from usdinbetween.interchange.rigmap import RigMap
     from usdinbetween.interchange.skeleton import lafan1
-    clip = _read(a.file)
+    path, clip = _read_spec(a.file, getattr(a, "animation", None))
+    names, default = formats.list_animations(path)
     sk = clip.skeleton
-    print(f"{a.file}: {clip.num_frames} frames at {clip.fps:g} fps, {len(sk)} joints ({sk.units}, {sk.up_axis} up)")
+    print(f"{path}: {clip.num_frames} frames at {clip.fps:g} fps, {len(sk)} joints ({sk.units}, {sk.up_axis} up)")
+    chosen = clip.meta.get("animation_path") or clip.meta.get("animation_name") or clip.name
+    print(f"animations: {len(names)}")
+    for k, n in enumerate(names):
+        read = n == chosen or clip.meta.get("animation") == k or len(names) == 1
+        tags = [t for t, on in (("read", read), ("default", k == default)) if on]
+        print(f"  {k:3d} {n}" + (f"  ({', '.join(tags)})" if tags else ""))
     for j, n in enumerate(sk.names):
         p = sk.parents[j]
         print(f"  {j:3d} {n:<28} parent {sk.names[p] if p >= 0 else '-'}")
@@ -263,7 +301,7 @@ def cmd_info(a) -> int:
     if sk.same_topology(lafan1()):
         print("rig: LaFAN1 (no mapping needed)")
     else:
-        rm = RigMap.build(sk, a.rig_map, calibration_pose=clip.rotations[0], source_name=a.file)
+        rm = RigMap.build(sk, a.rig_map, calibration_pose=clip.rotations[0], source_name=path)
         print(rm.describe())
     return 0
 
@@ -301,11 +339,12 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--variations", type=int, default=1, help="write K alternatives (USD variant set / glTF animations)")
     f.add_argument("--keys", default=None, help="BVH: key frames, a stride (30) or a list (0-9,40,70)")
     f.add_argument("--skeleton", default=None, help="USD: the Skeleton prim path when the stage has several")
-    f.add_argument("--animation", default=None, help="glTF: the animation (name or index)")
+    f.add_argument("--animation", default=None, help="the animation to fill (glTF name or #index, USD SkelAnimation "
+                   "name or path; default: the first / the bound one); see `usdinbetween info`")
     f.set_defaults(func=cmd_fill)
     t = sub.add_parser("transition", help="a transition from the end of clip A to the start of clip B")
-    t.add_argument("clip_a")
-    t.add_argument("clip_b")
+    t.add_argument("clip_a", help="FILE or FILE:ANIMATION (e.g. walk.glb:Walk)")
+    t.add_argument("clip_b", help="FILE or FILE:ANIMATION (e.g. walk.glb:Run, from the same file or another)")
     t.add_argument("--frames", type=int, required=True)
     t.add_argument("-o", "--output", default=None)
     t.add_argument("--only-transition", action="store_true", help="write the last frame of A, the transition and the first of B only")
@@ -316,11 +355,13 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("file")
     v.add_argument("-o", "--output", required=True, help="out.png or out.gif")
     v.add_argument("--frames", type=int, default=None, help="number of frames drawn")
+    v.add_argument("--animation", default=None, help="the animation to draw (see `usdinbetween info`)")
     v.set_defaults(func=cmd_preview)
     c = sub.add_parser("convert", help="carry a clip onto LaFAN1 (or another rig) and write it")
     c.add_argument("input")
     c.add_argument("output")
     c.add_argument("--rig", default="lafan1", help="lafan1 (default), a preset name, or a JSON map")
+    c.add_argument("--animation", default=None, help="the animation to convert (see `usdinbetween info`)")
     c.set_defaults(func=cmd_convert)
     d = sub.add_parser("convert-dataset", help="convert a folder tree of BVH files (or .tar.xz archives) onto LaFAN1")
     d.add_argument("src")
@@ -332,6 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("info", help="skeleton, detected rig map, keys and gaps")
     i.add_argument("file")
     i.add_argument("--rig-map", default=None)
+    i.add_argument("--animation", default=None, help="the animation whose frames and keys are shown")
     i.set_defaults(func=cmd_info)
     return p
 
