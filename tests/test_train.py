@@ -73,11 +73,23 @@ def test_copied_run_resumes_into_its_own_directory_with_lr_decay(dataset, tmp_pa
         assert ck[opt]["param_groups"][0]["lr"] == pytest.approx(1e-4)       # 1e-3 x 0.1 from iteration 4
 
 
-def test_nan_loss_stops_naming_iteration_and_checkpoint(dataset, tmp_path, capsys):
-    rc = train(dataset, tmp_path / "nan", "--iterations", "200", "--lr", "1e30", "--ckpt-minutes", "0")
+def test_nan_loss_stops_naming_iteration_and_a_finite_checkpoint(dataset, tmp_path, capsys):
+    """A NaN stop names the iteration and the last good checkpoint (saved periodically, here
+    every iteration), which loads and holds finite weights from before the NaN."""
+    import re
+    run = tmp_path / "nan"
+    rc = train(dataset, run, "--iterations", "200", "--lr", "1e30", "--ckpt-minutes", "0")
     assert rc == 3
     err = capsys.readouterr().err
-    assert "non-finite loss at iteration" in err and "checkpoint" in err
+    m = re.search(r"non-finite loss at iteration (\d+) .*the last good checkpoint is (\S+)", err)
+    assert m, err[-2000:]
+    it = int(m.group(1))
+    assert Path(m.group(2)) == run / "checkpoint.pt" and it >= 1
+    ck = loop.load_checkpoint(run / "checkpoint.pt")
+    assert ck["it"] == it
+    for k, v in {**ck["generator"], **ck["critics"]}.items():
+        if torch.is_tensor(v) and v.is_floating_point():
+            assert torch.isfinite(v).all(), k
 
 
 def test_export_and_bad_checkpoints(dataset, tmp_path):
@@ -104,14 +116,124 @@ def test_export_and_bad_checkpoints(dataset, tmp_path):
     assert ck.read_bytes() == before
 
 
-def test_torchrun_two_processes(dataset, tmp_path):
+DDP_WORKER = """
+import sys, torch
+from usdinbetween.train import loop
+out = sys.argv[1]
+fit = loop.Trainer.fit
+def fit_and_dump(self):
+    fit(self)
+    torch.save({"it": self.it, "generator": self.gen.state_dict(), "critics": self.critics.state_dict()},
+               f"{out}/rank{self.rank}.pt")
+loop.Trainer.fit = fit_and_dump
+sys.exit(loop.main(sys.argv[2:]))
+"""
+
+
+def test_torchrun_two_ranks_hold_identical_weights(dataset, tmp_path):
+    """Under torchrun each rank samples its own batches; gradient averaging (DDP) must keep
+    the two ranks' weights identical, and moved from the initial ones."""
     run = tmp_path / "ddp"
+    worker = tmp_path / "worker.py"
+    worker.write_text(DDP_WORKER)
     env = dict(os.environ, OMP_NUM_THREADS="1")
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29517",
-           "-m", "usdinbetween.train", "train", "--data", str(dataset), "--split", "bandai", "--run-dir", str(run),
+           str(worker), str(tmp_path), "--data", str(dataset), "--split", "bandai", "--run-dir", str(run),
            "--cache", str(tmp_path / "cache"), "--hidden", "32", "--iterations", "3", "--threads", "1", "--device", "cpu"]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    assert "world 2" in r.stderr
     ck = loop.load_checkpoint(run / "checkpoint.pt")
     assert ck["it"] == 3
-    assert "world 2" in r.stderr
+    a, b = (torch.load(tmp_path / f"rank{i}.pt", weights_only=False) for i in (0, 1))
+    assert a["it"] == b["it"] == 3
+    for part in ("generator", "critics"):
+        for k in a[part]:
+            assert torch.equal(a[part][k], b[part][k]), (part, k)
+    # a step was taken: the weights differ from a fresh build with the same seed
+    train(dataset, tmp_path / "fresh", "--iterations", "0")
+    fresh = loop.load_checkpoint(tmp_path / "fresh" / "checkpoint.pt")["generator"]
+    moved = [k for k in fresh if fresh[k].is_floating_point() and not torch.equal(fresh[k], a["generator"][k])]
+    assert len(moved) > 5
+
+
+# ------------------------------------------------------------ real windows, hand-computed losses
+
+WALK = Path(__file__).resolve().parents[1] / "samples" / "walk_lafan1.bvh"
+
+
+@pytest.fixture(scope="module")
+def real_dataset(tmp_path_factory):
+    """The shipped real walk (Bandai capture on LaFAN1), cut into training-split files."""
+    from usdinbetween.interchange.bvh import read_bvh
+    d = tmp_path_factory.mktemp("real")
+    w = read_bvh(WALK)
+    n = w.num_frames // 3
+    for i, style in enumerate(["active", "elderly", "happy"]):
+        write_bvh(w.slice(i * n, (i + 1) * n), d / f"dataset-2_walk_{style}_00{i}.bvh")
+    return d
+
+
+def test_losses_go_down_on_real_windows(real_dataset, tmp_path):
+    import json
+    run = tmp_path / "fit"
+    assert train(real_dataset, run, "--iterations", "25", "--log-every", "5", "--trans-min", "8", "--trans-max", "8",
+                 "--batch", "8") == 0
+    rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 5
+    first, last = rows[0], rows[-1]
+    print({k: (first[k], last[k]) for k in ("quat", "root", "pos", "contact", "total")})
+    for k, f in (("quat", 0.97), ("root", 0.8), ("pos", 0.8), ("contact", 0.8), ("total", 0.6)):
+        assert last[k] < f * first[k], (k, first[k], last[k])
+
+
+class _Fixed(torch.nn.Module):
+    """A stand-in generator returning the ground truth moved by known amounts."""
+
+    def forward(self, r, p, c, n_past, L, target_index, noise):
+        gt_q, gt_r, gt_c = r[:, n_past:n_past + L], p[:, n_past:n_past + L], c[:, n_past:n_past + L]
+        q_raw = gt_q + gt_q.new_tensor([0.0, 0.01, 0.0, 0.0])
+        return gt_q, q_raw, gt_r + gt_r.new_tensor([1.0, -2.0, 3.0]), gt_c + 0.25
+
+
+def test_each_loss_term_against_a_hand_computed_case(real_dataset, tmp_path):
+    """Every joint's quaternion off by 0.01 in one component, the root (so every joint) by
+    (1, -2, 3) cm, every contact by 0.25: per frame the L1 terms are 22 x 0.01, 6, 22 x 6 and
+    4 x 0.25, whatever the batch or the transition length."""
+    from usdinbetween.train.data import load_windows
+    cfg = loop.TrainConfig(data=str(real_dataset), run=str(tmp_path / "r"), batch=4, adversarial=False, threads=1,
+                           cache=str(tmp_path / "cache"), model={**loop.TrainConfig().model, "hidden": 32})
+    tr = loop.Trainer(cfg)
+    tr.load_data(load_windows(str(real_dataset), split="bandai", part="train", progress=False))
+    tr.build()
+    tr.gen_ddp = _Fixed()
+    r, p, c, n_past, L = tr.sample()
+    terms, _, _ = tr.losses(r, p, c, n_past, L)
+    assert float(terms["quat"]) == pytest.approx(0.22, rel=1e-4)
+    assert float(terms["root"]) == pytest.approx(6.0, rel=1e-5)
+    assert float(terms["pos"]) == pytest.approx(132.0, rel=1e-4)
+    assert float(terms["contact"]) == pytest.approx(1.0, rel=1e-5)
+
+
+def test_mirroring_is_the_reflected_motion(real_dataset):
+    """Mirrored windows are the motion seen in a mirror: FK of the mirrored window equals
+    FK of the original with z negated and left and right joints exchanged; contacts swap
+    feet."""
+    from usdinbetween.interchange.bvh import read_bvh
+    from usdinbetween.interchange.kinematics import fk
+    clip = read_bvh(WALK).slice(0, 30)
+    sk = lafan1()
+    rot = torch.from_numpy(clip.rotations[None]).float()
+    root = torch.from_numpy(clip.positions[None, :, 0]).float()
+    con = torch.rand(1, 30, 4)
+    mr, mp, mc = loop.mirror_batch(rot, root, con, loop.mirror_tables())
+    pos = np.repeat(sk.offsets[None], 30, 0)
+    pos[:, 0] = clip.positions[:, 0]
+    _, g = fk(clip.rotations, pos, sk.parents)
+    mpos = pos.copy()
+    mpos[:, 0] = mp[0].numpy()
+    _, gm = fk(mr[0].numpy().astype(float), mpos, sk.parents)
+    swap = [sk.names.index(n.replace("Left", "#").replace("Right", "Left").replace("#", "Right")) for n in sk.names]
+    expected = g[:, swap] * np.array([1.0, 1.0, -1.0])
+    assert np.abs(gm - expected).max() < 1e-3
+    assert torch.equal(mc[..., 0], con[..., 2]) and torch.equal(mc[..., 3], con[..., 1])
