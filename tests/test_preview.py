@@ -109,3 +109,45 @@ def test_gif_plays_at_the_clips_real_speed(tmp_path, make_clip, fps):
     assert sum(delays) == pytest.approx(1000.0 * len(drawn) * stride / fps, abs=10.0)
     assert min(delays) >= 20
     assert stride == (1 if fps < 50 else int(np.ceil(fps / 50)))
+
+
+def test_png_pixels_show_the_bones_where_the_joints_are(tmp_path, make_clip):
+    """One panel of a key frame: the bone-coloured pixels span the skeleton as an
+    orthographic camera (azimuth 35, elevation 12 deg, computed here) projects it, and every
+    bone's midpoint is drawn."""
+    PIL = pytest.importorskip("PIL.Image")
+    from usdinbetween.interchange.kinematics import clip_fk
+    clip = make_clip(5, seed=5)
+    out = tmp_path / "one.png"
+    preview(clip, out, frames=[2])
+    img = np.asarray(PIL.open(out).convert("RGB")).astype(int)
+    H = img.shape[0]
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    orange = (r > 200) & (r - b > 70) & (g < 200)            # the key colour #e66100, blended with white
+    orange[:int(0.14 * H)] = False                           # titles above the panel
+    orange[int(0.95 * H):] = False                           # the legend below it
+    ys, xs = np.nonzero(orange)
+    assert len(xs) > 300, "no bones drawn"
+    _, gp = clip_fk(clip)
+    p = gp[2]
+    az, el = np.radians(35.0), np.radians(12.0)
+    right = np.array([np.cos(az), 0.0, -np.sin(az)])
+    toward = np.array([np.sin(az) * np.cos(el), np.sin(el), np.cos(az) * np.cos(el)])
+    up = np.cross(toward, right)
+    sx, sy = p @ right, p @ up
+    kx = (xs.max() - xs.min()) / (sx.max() - sx.min())
+    ky = (ys.max() - ys.min()) / (sy.max() - sy.min())
+    assert abs(kx / ky - 1) < 0.1, (kx, ky)                  # equal aspect: the same scale both ways
+    k = 0.5 * (kx + ky)
+
+    def pixel(x, y):
+        return int(round(xs.min() + (x - sx.min()) * k)), int(round(ys.max() - (y - sy.min()) * k))
+
+    parents = clip.skeleton.parents
+    missing = []
+    for j in range(1, len(parents)):
+        pj = parents[j]
+        mx, my = pixel(0.5 * (sx[j] + sx[pj]), 0.5 * (sy[j] + sy[pj]))
+        if not orange[my - 3:my + 4, mx - 3:mx + 4].any():
+            missing.append(clip.skeleton.names[j])
+    assert not missing, f"bones not drawn at their joints: {missing}"
