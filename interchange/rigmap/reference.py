@@ -49,9 +49,14 @@ def rotation_from_axes(x_dir, z_dir) -> np.ndarray:
 def globals_from_axes(names, axes: dict) -> np.ndarray:
     """Global rotations from a preset's ``{"joint": {"x": "+Y", "z": "+X"}}`` axes table."""
     out = quat.identity((len(names),))
+    by_len = sorted(axes, key=len, reverse=True)
     for i, n in enumerate(names):
-        a = axes[n]
-        out[i] = rotation_from_axes(_AXIS[a["x"]], _AXIS[a["z"]])
+        # A prefixed name ("rig:Hips", "x_Hips") takes the axes of the longest table name
+        # it ends with; a joint the table lacks (an extra joint) keeps the identity.
+        key = n if n in axes else next((k for k in by_len if n.endswith(k)), None)
+        if key is not None:
+            a = axes[key]
+            out[i] = rotation_from_axes(_AXIS[a["x"]], _AXIS[a["z"]])
     return out
 
 
