@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -76,18 +75,31 @@ def test_bench_writes_table_json_and_plot(bandai_dir, tmp_path, capsys):
     assert len(res["meta"]["curves_30"]["interp"]["l2p"]) == 30
 
 
-def test_bench_model_through_the_generator_factory(bandai_dir, tmp_path, monkeypatch, capsys):
-    fake = tmp_path / "m.onnx"
-    fake.write_bytes(b"not really onnx")
-    mod = types.ModuleType("usdinbetween.runtime.inbetween")
-    mod.onnx_generator = lambda path, threads=0: baselines.interpolation
-    monkeypatch.setitem(sys.modules, "usdinbetween.runtime.inbetween", mod)
+def test_bench_model_row_of_a_hold_still_model_is_zero_velocity(bandai_dir, tmp_path, capsys, contract_model):
+    """A real ONNX model through the runtime's generator: a graph whose every step returns
+    its input pose holds the last context frame, which is the Zero-Vel baseline by
+    definition, so its row must equal Zero-Vel's (and differ from interpolation's)."""
+    hold = contract_model("hold", root_step=(0.0, 0.0, 0.0))
     out = tmp_path / "r.json"
-    bench.main(["--data", str(bandai_dir), "--split", "bandai", "--model", str(fake), "--out", str(out),
-                "--cache", str(tmp_path / "cache"), "--no-progress", "--past", "4"])
+    assert bench.main(["--data", str(bandai_dir), "--split", "bandai", "--model", str(hold), "--out", str(out),
+                       "--cache", str(tmp_path / "cache"), "--no-progress", "--past", "4"]) == 0
     res = json.loads(out.read_text())
-    assert res["model"] == res["interp"] and res["meta"]["past"] == 4
-    assert "Model" in capsys.readouterr().out
+    assert res["meta"]["past"] == 4 and "Model" in capsys.readouterr().out
+    for m in ("l2q", "l2p", "npss"):
+        for n in ("5", "15", "30", "45"):
+            assert res["model"][m][n] == pytest.approx(res["zerov"][m][n], rel=1e-4, abs=1e-6), (m, n)
+    assert res["model"]["l2p"]["15"] > 1.2 * res["interp"]["l2p"]["15"]
+
+
+def test_bench_tiny_model_row(bandai_dir, tmp_path, tiny_onnx):
+    """The tiny exported generator: finite numbers, different from both baselines."""
+    out = tmp_path / "r.json"
+    assert bench.main(["--data", str(bandai_dir), "--split", "bandai", "--model", str(tiny_onnx), "--out", str(out),
+                       "--cache", str(tmp_path / "cache"), "--no-progress"]) == 0
+    res = json.loads(out.read_text())
+    for base in ("zerov", "interp"):
+        assert res["model"]["l2p"]["30"] != pytest.approx(res[base]["l2p"]["30"], rel=1e-3)
+    assert all(np.isfinite(v) for k in res["model"].values() for v in k.values())
 
 
 def test_bench_model_errors(bandai_dir, tmp_path, monkeypatch):
