@@ -49,8 +49,8 @@ Writing (``.usda`` or ``.usdc``/``.usd`` by extension; ``.usdz`` is refused)
     ``replace=True`` (the template is the stage the clip was read from): instead of a new
     child, the clip is authored over the SkelAnimation it was read from, at the same prim
     path, so the filled clip replaces its sparse source under its own name; the template's
-    other SkelAnimations are untouched (with ``variations``, variants ``<name>_<k>`` each
-    author that prim).
+    other SkelAnimations are untouched. With ``variations`` the source prim gets the first
+    one, and the variant set (variants ``<name>_<k>``) holds them all in a new child.
 
     ``variations``: a list of clips written as a variant set ``clip`` on the Skeleton prim,
     variants ``f"{animation_name}_{k}"``, each defining its own ``<animation_name>``
@@ -619,7 +619,7 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
             if rp and rp.GetTypeName() == "SkelAnimation":
                 replace_path = clip.meta["animation_path"]
         base, k = anim_name, 1
-        while anim_name in taken and replace_path is None:  # never merge into a prim the template already has
+        while anim_name in taken:  # never merge into a prim the template already has
             anim_name, k = f"{base}_{k}", k + 1
         if same_file and isinstance(clip.meta.get("start_time_code"), (int, float)):
             start = float(clip.meta["start_time_code"])
@@ -696,26 +696,22 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
                     layer.defaultPrim = default_prim
                 skel_prim = stage.OverridePrim(skel_path)
             binding = UsdSkel.BindingAPI.Apply(skel_prim)
-            anim_path = Sdf.Path(replace_path) if replace_path else Sdf.Path(skel_path).AppendChild(anim_name)
+            new_path = Sdf.Path(skel_path).AppendChild(anim_name)
+            anim_path = Sdf.Path(replace_path) if replace_path and not variations else new_path
             binding.CreateAnimationSourceRel().SetTargets([anim_path])
-            vset_prim = skel_prim
-            if replace_path and variations and not anim_path.HasPrefix(Sdf.Path(skel_path)):
-                # a variant can only hold opinions below its prim: put the set on the
-                # nearest common ancestor of the Skeleton and the animation
-                common = Sdf.Path(skel_path).GetCommonPrefix(anim_path)
-                if common == Sdf.Path.absoluteRootPath:
-                    raise InputError(f"{template}: the SkelAnimation {anim_path} and Skeleton {skel_path} share no "
-                                     f"ancestor prim to hold the variant set; write variations without a template")
-                vset_prim = stage.OverridePrim(common)
 
-            def author(c: Clip):
+            def author(c: Clip, at=None):
                 rot, pos = _to_file_space(c, fq, ft, fs, synthetic)
                 keys_tc = start + np.nonzero(c.keys)[0]
-                _author_animation(stage, layer, anim_path, tokens, rot[:, order], pos[:, order], keys_tc, start)
+                _author_animation(stage, layer, at or anim_path, tokens, rot[:, order], pos[:, order], keys_tc, start)
 
             if variations:
-                vset = vset_prim.GetVariantSets().AddVariantSet("clip")
-                vbase = anim_path.name if replace_path else base_name
+                if replace_path:
+                    # the source SkelAnimation holds the first variation (a variant could not
+                    # override the template's own opinions: they are local, variants weaker)
+                    author(clips[0], Sdf.Path(replace_path))
+                vset = skel_prim.GetVariantSets().AddVariantSet("clip")
+                vbase = Sdf.Path(replace_path).name if replace_path else base_name
                 names = [f"{vbase}_{k}" for k in range(len(clips))]
                 for name, c in zip(names, clips):
                     vset.AddVariant(name)

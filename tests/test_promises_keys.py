@@ -75,10 +75,12 @@ def far_pose(clip, keys):
 
 
 def read_result(path, k=None):
-    """The filled clip of an output: glTF outputs keep the input's animations and add
-    ``inbetween`` (or ``inbetween_<k>`` per variation); USD and BVH hold one."""
-    if Path(path).suffix in (".glb", ".gltf"):
-        return formats.read_clip(path, animation="inbetween" if k is None else f"inbetween_{k}")
+    """The filled clip of an output: it replaces its sparse source under the source's own
+    name (the samples' ``walk``); glTF variations k > 0 are added as ``walk_<k>``; USD and
+    BVH are read through their binding / their one clip."""
+    if Path(path).suffix in (".glb", ".gltf") and k:
+        names, _ = formats.list_animations(path)
+        return formats.read_clip(path, animation=f"{names[0]}_{k}")
     return formats.read_clip(path)
 
 
