@@ -1,0 +1,450 @@
+"""The Blender extension in Blender itself (``bpy`` from PyPI, the ``blender`` extra).
+
+The extension zip is built with ``scripts/build_blender_extension.py`` and installed into
+a fresh headless Blender (a temporary extensions folder); each scenario runs in its own
+Blender process (this file run as a script), which writes what it saw to a JSON file:
+
+- the UE5-style sample (``samples/stage.glb``, 30 fps) filled in Blender gives the same
+  joints' world positions as the command line on the same file (to 1e-3 of body height);
+  the keys are untouched; replace mode, variations and undo;
+- a transition between two actions, against ``usdinbetween transition A B --frames N``;
+- a Mixamo-style armature built here at 24 fps, its action thinned to keys;
+- bad input: no armature, fewer than two keys, a rig that does not map, constraints, a
+  missing and a corrupt model: one clear report, the scene unchanged.
+
+Skips with a reason when ``bpy`` is not installed. ``USDINBETWEEN_BLENDER_PYTHON`` names
+another interpreter that has it (``bpy`` 5.0 needs numpy < 2).
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+MODULE = "bl_ext.user_default.usdinbetween_blender"
+
+# ====================================================================== in Blender
+
+def _bl_setup(fps: int = 30):
+    import bpy
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.preferences.addon_enable(module=MODULE)
+    bpy.context.scene.render.fps = fps
+    bpy.context.scene.render.fps_base = 1.0
+    return bpy
+
+
+def _bl_import_glb(bpy, path):
+    bpy.ops.import_scene.gltf(filepath=str(path))
+    return next(o for o in bpy.data.objects if o.type == "ARMATURE")
+
+
+def _bl_run(bpy, op, undo=False, **settings):
+    """Run an operator with scene settings; (result, [report lines]). ``undo``: as from the
+    user interface, with the operator's own undo step (Python calls skip it by default)."""
+    s = bpy.context.scene.usdinbetween
+    for k, v in settings.items():
+        setattr(s, k, v)
+    try:
+        r = getattr(bpy.ops.usdinbetween, op)("EXEC_DEFAULT", undo)
+        return sorted(r), []
+    except RuntimeError as e:          # bpy turns an ERROR report of an operator into RuntimeError
+        return ["CANCELLED"], [str(e)]
+
+
+def _bl_world(bpy, obj, frames):
+    """World joint positions (Y up, cm) of every bone head on ``frames``: (T, B, 3)."""
+    out = []
+    for f in frames:
+        bpy.context.scene.frame_set(int(f))
+        mw = obj.matrix_world
+        out.append([[(mw @ pb.head)[0] * 100, (mw @ pb.head)[2] * 100, -(mw @ pb.head)[1] * 100] for pb in obj.pose.bones])
+    return out
+
+
+def _bl_keys(action, obj):
+    from bl_ext.user_default.usdinbetween_blender import adapter
+    fcs = adapter._fcurves(action, obj)
+    return {f"{fc.data_path}[{fc.array_index}]": [list(k.co) for k in fc.keyframe_points] for fc in fcs}
+
+
+def _bl_state(bpy):
+    """A fingerprint of every action and the armatures' assignments (to show nothing changed)."""
+    d = {"actions": sorted(a.name for a in bpy.data.actions)}
+    for o in bpy.data.objects:
+        if o.animation_data and o.animation_data.action:
+            d[o.name] = [o.animation_data.action.name, _bl_keys(o.animation_data.action, o)]
+    return d
+
+
+def scenario_install(out, zip_path):
+    import bpy
+    r = bpy.ops.extensions.package_install_files(filepath=str(zip_path), repo="user_default", enable_on_install=True)
+    import usdinbetween
+    out.update(result=sorted(r), has_fill=hasattr(bpy.ops.usdinbetween, "fill"), usdinbetween=usdinbetween.__file__)
+
+
+def scenario_sample(out, glb):
+    bpy = _bl_setup(30)
+    obj = _bl_import_glb(bpy, glb)
+    src = obj.animation_data.action
+    src_name = src.name
+    before = _bl_keys(src, obj)
+    out["bones"] = [pb.name for pb in obj.pose.bones]
+    out["fill"] = _bl_run(bpy, "fill", replace=False)
+    act = obj.animation_data.action
+    out["new_action"] = act.name
+    out["src_unchanged"] = _bl_keys(bpy.data.actions[src_name], obj) == before
+    out["world"] = _bl_world(bpy, obj, range(0, 221))
+    keys = sorted({int(k[0]) for v in before.values() for k in v})
+    out["key_frames"] = keys
+    new = _bl_keys(act, obj)
+    # key frames keep their exact values (every channel keyed before, at its key frames)
+    diffs = []
+    for path, kps in before.items():
+        got = dict((round(f), v) for f, v in new.get(path, []))
+        diffs += [abs(got[round(f)] - v) for f, v in kps if round(f) in got]
+    out["key_value_max_diff"] = max(diffs) if diffs else None
+    out["new_frames"] = sorted({int(round(k[0])) for v in new.values() for k in v})
+    # undo: back to the state before the fill
+    obj.animation_data.action = bpy.data.actions[src_name]
+    bpy.data.actions.remove(act)
+    # two undo steps that differ (the current frame), then the operator: one undo goes back to
+    # the second one only if the operator pushed its own step
+    bpy.ops.ed.undo_push(message="frame 0")
+    bpy.context.scene.frame_set(5)
+    bpy.ops.ed.undo_push(message="frame 5")
+    state0 = _bl_state(bpy)
+    oname = obj.name
+    out["fill_replace"] = _bl_run(bpy, "fill", undo=True, replace=True)
+    obj = bpy.data.objects[oname]
+    out["replace_same_action"] = obj.animation_data.action.name == src_name
+    out["replace_changed"] = _bl_keys(obj.animation_data.action, obj) != before
+    bpy.context.scene.frame_set(5)
+    bpy.ops.ed.undo()
+    out["undo_restores"] = _bl_state(bpy) == state0
+    out["undo_frame"] = bpy.context.scene.frame_current
+    obj = bpy.data.objects[oname]
+    bpy.ops.ed.redo()
+    obj = bpy.data.objects[oname]
+    out["replace_world"] = _bl_world(bpy, obj, [25, 55])
+    bpy.ops.ed.undo()
+    # variations
+    obj = bpy.data.objects[oname]
+    n0 = len(bpy.data.actions)
+    out["variations"] = _bl_run(bpy, "variations", count=2, sigma=0.5, seed=3, replace=False)
+    out["variation_actions"] = sorted(a.name for a in bpy.data.actions)[:10]
+    out["n_new_actions"] = len(bpy.data.actions) - n0
+    worlds = []
+    for i in (1, 2):
+        obj.animation_data.action = bpy.data.actions[f"{src_name}.var{i}"]
+        worlds.append(_bl_world(bpy, obj, [25, 55, 85]))
+    out["variation_world"] = worlds
+
+
+def scenario_transition(out, a_glb, b_glb, frames):
+    bpy = _bl_setup(30)
+    obj = _bl_import_glb(bpy, a_glb)
+    act_a = obj.animation_data.action
+    bpy.ops.import_scene.gltf(filepath=str(b_glb))
+    other = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o != obj)
+    act_b = other.animation_data.action
+    bpy.context.view_layer.objects.active = obj
+    out["transition"] = _bl_run(bpy, "transition", action_a=act_a, action_b=act_b, frames=frames)
+    act = obj.animation_data.action
+    out["action"] = act.name
+    n = int(round(max(k.co[0] for fc in __import__("bl_ext.user_default.usdinbetween_blender.adapter",
+                                                           fromlist=["x"])._fcurves(act, obj)
+                      for k in fc.keyframe_points))) + 1
+    out["world"] = _bl_world(bpy, obj, range(n))
+
+
+def scenario_mixamo(out, bvh_keys):
+    """A Mixamo-named armature at 24 fps (Z up, metres, bones like Blender's own), given the
+    sample walk, its action thinned to keys, then filled."""
+    import numpy as np
+    bpy = _bl_setup(24)
+    from usdinbetween.interchange import quat
+    from usdinbetween.interchange.bvh import read_bvh
+    from usdinbetween.interchange.kinematics import fk
+    from usdinbetween.interchange.resample import resample
+    from usdinbetween.interchange.rigmap import RigMap
+    from bl_ext.user_default.usdinbetween_blender import adapter
+    walk = read_bvh(str(REPO / "samples" / "walk_lafan1.bvh"))
+    walk = resample(walk, 24.0).slice(0, 97)                      # 4 s at 24 fps
+    names = {"Hips": "Hips", "LeftUpLeg": "LeftUpLeg", "LeftLeg": "LeftLeg", "LeftFoot": "LeftFoot",
+             "LeftToe": "LeftToeBase", "RightUpLeg": "RightUpLeg", "RightLeg": "RightLeg", "RightFoot": "RightFoot",
+             "RightToe": "RightToeBase", "Spine": "Spine", "Spine1": "Spine1", "Spine2": "Spine2", "Neck": "Neck",
+             "Head": "Head", "LeftShoulder": "LeftShoulder", "LeftArm": "LeftArm", "LeftForeArm": "LeftForeArm",
+             "LeftHand": "LeftHand", "RightShoulder": "RightShoulder", "RightArm": "RightArm",
+             "RightForeArm": "RightForeArm", "RightHand": "RightHand"}
+    sk = walk.skeleton
+    _, gp = fk(walk.rotations[:1], walk.positions[:1], sk.parents)        # standing first frame as the rest pose
+    gp = gp[0] / 100.0
+    zup = np.stack([gp[:, 0], -gp[:, 2], gp[:, 1]], -1)                    # Y up cm -> Z up m
+    bpy.ops.object.armature_add(enter_editmode=True)
+    obj = bpy.context.active_object
+    obj.name = "MixamoRig"
+    eb = obj.data.edit_bones
+    for b in list(eb):
+        eb.remove(b)
+    made = []
+    for j, n in enumerate(sk.names):
+        b = eb.new("mixamorig:" + names[n])
+        b.head = zup[j]
+        kids = [c for c in range(len(sk.names)) if sk.parents[c] == j]
+        tail = zup[kids[0]] if kids and np.linalg.norm(zup[kids[0]] - zup[j]) > 1e-3 else zup[j] + np.array([0, 0, 0.08])
+        b.tail = tail
+        if sk.parents[j] >= 0:
+            b.parent = made[sk.parents[j]]
+        made.append(b)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    rig = adapter.rig_of(obj)
+    clip_sk = rig.skeleton
+    rm = RigMap.build(clip_sk, "mixamo")
+    on_rig = rm.from_lafan1(walk)
+    action = bpy.data.actions.new("walk24")
+    adapter.assign(obj, action)
+    if hasattr(action, "slots") and hasattr(action, "layers"):
+        slot = action.slots.new(id_type="OBJECT", name=obj.name)
+        obj.animation_data.action_slot = slot
+        layer = action.layers.new("Layer")
+        strip = layer.strips.new(type="KEYFRAME")
+        strip.channelbags.new(slot)
+    keys = np.zeros(on_rig.num_frames, bool)
+    keys[bvh_keys] = True
+    adapter.write_action(rig, action, None, on_rig, np.arange(on_rig.num_frames))
+    # thin to the keys: delete every other keyframe
+    for fc in adapter._fcurves(action, obj):
+        for kp in reversed(list(fc.keyframe_points)):
+            if not keys[int(round(kp.co[0]))]:
+                fc.keyframe_points.remove(kp)
+        fc.update()
+    out["thinned_frames"] = sorted({int(round(k.co[0])) for fc in adapter._fcurves(action, obj) for k in fc.keyframe_points})
+    out["truth"] = _bl_world(bpy, obj, bvh_keys)
+    out["fill"] = _bl_run(bpy, "fill")
+    out["fps"] = bpy.context.scene.render.fps
+    out["world"] = _bl_world(bpy, obj, range(on_rig.num_frames))
+    out["bones"] = [pb.name for pb in obj.pose.bones]
+
+
+def scenario_bad(out, glb, corrupt):
+    bpy = _bl_setup(30)
+    res = {}
+    # no armature at all
+    res["no_armature"] = _bl_run(bpy, "fill")
+    bpy.ops.mesh.primitive_cube_add()
+    res["mesh_active"] = _bl_run(bpy, "fill")
+    obj = _bl_import_glb(bpy, glb)
+    bpy.context.view_layer.objects.active = obj
+    act = obj.animation_data.action
+    from bl_ext.user_default.usdinbetween_blender import adapter
+    state = _bl_state(bpy)
+    res["missing_model"] = _bl_run(bpy, "fill", model="/nonexistent/model.onnx")
+    res["missing_model_unchanged"] = _bl_state(bpy) == state
+    res["corrupt_model"] = _bl_run(bpy, "fill", model=str(corrupt))
+    res["corrupt_model_unchanged"] = _bl_state(bpy) == state
+    bpy.context.scene.usdinbetween.model = ""
+    # constraints on a bone
+    c = obj.pose.bones["calf_l"].constraints.new("COPY_ROTATION")
+    res["constraint"] = _bl_run(bpy, "fill")
+    res["constraint_unchanged"] = _bl_state(bpy) == state
+    obj.pose.bones["calf_l"].constraints.remove(c)
+    # a rig that does not map: rename the legs' bones to nonsense
+    for i, b in enumerate(["thigh_l", "calf_l", "foot_l", "thigh_r", "calf_r", "foot_r"]):
+        obj.data.bones[b].name = f"bone{i:03d}"
+    state = _bl_state(bpy)
+    res["bad_rig"] = _bl_run(bpy, "fill")
+    res["bad_rig_unchanged"] = _bl_state(bpy) == state
+    for i, b in enumerate(["thigh_l", "calf_l", "foot_l", "thigh_r", "calf_r", "foot_r"]):
+        obj.data.bones[f"bone{i:03d}"].name = b
+    # fewer than two keys: keep frame 0 only
+    for fc in adapter._fcurves(act, obj):
+        for kp in reversed(list(fc.keyframe_points)[1:]):
+            fc.keyframe_points.remove(kp)
+    state = _bl_state(bpy)
+    res["one_key"] = _bl_run(bpy, "fill")
+    res["one_key_unchanged"] = _bl_state(bpy) == state
+    out.update(res)
+
+
+if __name__ == "__main__":
+    name, out_path, args = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+    result: dict = {}
+    try:
+        globals()["scenario_" + name](result, **args)
+    except Exception:
+        import traceback
+        result["traceback"] = traceback.format_exc()
+    Path(out_path).write_text(json.dumps(result))
+    sys.exit(0)
+
+# ====================================================================== pytest side
+
+import numpy as np   # noqa: E402
+import pytest        # noqa: E402
+
+BLENDER_PY = os.environ.get("USDINBETWEEN_BLENDER_PYTHON") or sys.executable
+
+
+def _has_bpy() -> str | None:
+    code = "import numpy, bpy; print(numpy.__version__)"
+    try:
+        r = subprocess.run([BLENDER_PY, "-c", code], capture_output=True, text=True, timeout=120)
+    except (OSError, subprocess.TimeoutExpired) as e:
+        return f"cannot run {BLENDER_PY}: {e}"
+    if r.returncode != 0:
+        last = (r.stderr.strip().splitlines() or ["?"])[-1]
+        return f"bpy is not importable by {BLENDER_PY} ({last}); pip install -e '.[blender]'"
+    if int(r.stdout.strip().split(".")[0]) >= 2:
+        return f"bpy 5.0 needs numpy < 2, {BLENDER_PY} has numpy {r.stdout.strip()}"
+    return None
+
+
+_WHY = _has_bpy()
+pytestmark = [pytest.mark.slow, pytest.mark.skipif(_WHY is not None, reason=_WHY or "")]
+
+
+@pytest.fixture(scope="module")
+def blender(tmp_path_factory):
+    """(run(scenario, **args) -> dict) in a Blender with the freshly built extension installed."""
+    root = tmp_path_factory.mktemp("blender")
+    env = dict(os.environ, BLENDER_USER_EXTENSIONS=str(root / "extensions"), BLENDER_USER_CONFIG=str(root / "config"),
+               BLENDER_USER_SCRIPTS=str(root / "scripts"), PYTHONNOUSERSITE="1")
+    r = subprocess.run([BLENDER_PY, str(REPO / "scripts" / "build_blender_extension.py"), "-o", str(root / "dist")],
+                       capture_output=True, text=True, env=env, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    zips = list((root / "dist").glob("usdinbetween_blender-*.zip"))
+    assert len(zips) == 1
+
+    def run(name, **args):
+        out = root / f"{name}.json"
+        p = subprocess.run([BLENDER_PY, __file__, name, str(out), json.dumps(args)], capture_output=True, text=True,
+                           env=env, timeout=600, cwd=str(root))
+        assert out.is_file(), p.stderr[-3000:]
+        d = json.loads(out.read_text())
+        assert "traceback" not in d, d["traceback"]
+        return d
+    inst = run("install", zip_path=str(zips[0]))
+    assert inst["result"] == ["FINISHED"] and inst["has_fill"]
+    assert str(root / "extensions") in inst["usdinbetween"]      # the wheel's copy, not this checkout
+    run.root = root
+    return run
+
+
+def _cli(*args):
+    r = subprocess.run([sys.executable, "-m", "usdinbetween.runtime.cli", *map(str, args)], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    return r
+
+
+def _world_of(path, names=None):
+    from usdinbetween.interchange import formats
+    from usdinbetween.interchange.kinematics import clip_fk
+    clip = formats.read_clip(str(path))
+    _, gp = clip_fk(clip)
+    if names is not None:
+        gp = gp[:, [clip.skeleton.names.index(n) for n in names]]
+    return gp, clip
+
+
+def _height(gp):
+    return float(gp[0, :, 1].max() - gp[0, :, 1].min())
+
+
+def test_fill_matches_the_command_line_and_keeps_the_keys(blender, tmp_path):
+    glb = REPO / "samples" / "stage.glb"
+    d = blender("sample", glb=str(glb))
+    assert d["fill"] == (["FINISHED"], [])
+    assert d["src_unchanged"] and d["new_action"].endswith(".inbetween")
+    assert d["key_frames"] == list(range(10)) + [40, 70, 100, 130, 160, 190, 220]
+    assert d["new_frames"] == list(range(221))              # every gap filled, every frame keyed
+    assert d["key_value_max_diff"] < 1e-6                    # the keys untouched
+    out = tmp_path / "cli.glb"
+    _cli(glb, "-o", out)
+    gp, clip = _world_of(out, d["bones"])
+    bl = np.array(d["world"])
+    h = _height(gp)
+    assert 150 < h < 200                                     # a person, in cm
+    err = np.linalg.norm(bl - gp, axis=-1).max()
+    assert err < 1e-3 * h, (err, h)
+    # and the motion between keys is the model's, not the importer's slerp: the hips travel
+    assert np.abs(gp[25, 1] - gp[10, 1]).max() > 5
+    # replace mode: the same motion written into the action itself; undo restores it
+    assert d["fill_replace"] == (["FINISHED"], []) and d["replace_same_action"] and d["replace_changed"]
+    assert np.linalg.norm(np.array(d["replace_world"]) - gp[[25, 55]], axis=-1).max() < 1e-3 * h
+    assert d["undo_restores"] and d["undo_frame"] == 5          # one undo step, the operator's
+    # variations: two new actions, different from each other, matching the command line's seeds
+    assert d["variations"] == (["FINISHED"], []) and d["n_new_actions"] == 2
+    v = np.array(d["variation_world"])
+    assert np.linalg.norm(v[0] - v[1], axis=-1).max() > 0.5   # cm: sigma 0.5 gives other motion
+    out_v = tmp_path / "cli_var.glb"
+    _cli(glb, "-o", out_v, "--sigma", "0.5", "--seed", "3")
+    gpv, _ = _world_of(out_v, d["bones"])
+    assert np.linalg.norm(v[0] - gpv[[25, 55, 85]], axis=-1).max() < 1e-3 * h
+
+
+def test_transition_matches_the_command_line(blender, tmp_path):
+    from usdinbetween.interchange import formats
+    clip = formats.read_clip(str(REPO / "samples" / "stage.glb"))
+    full = tmp_path / "full.glb"
+    _cli(REPO / "samples" / "stage.glb", "-o", full)          # every frame
+    clip = formats.read_clip(str(full))
+    a, b = tmp_path / "a.glb", tmp_path / "b.glb"
+    formats.write_clip(clip.slice(0, 40).copy(keys=np.ones(40, bool)), a)
+    formats.write_clip(clip.slice(130, 170).copy(keys=np.ones(40, bool)), b)
+    d = blender("transition", a_glb=str(a), b_glb=str(b), frames=20)
+    assert d["transition"] == (["FINISHED"], []), d["transition"]
+    t = tmp_path / "t.glb"
+    _cli("transition", a, b, "--frames", 20, "-o", t)
+    gp, tc = _world_of(t, None)
+    names = tc.skeleton.names
+    bl = np.array(d["world"])
+    assert bl.shape[0] == tc.num_frames == 100
+    h = _height(gp)
+    err = np.linalg.norm(bl - gp, axis=-1).max()
+    assert err < 1e-3 * h, err
+    del names
+
+
+def test_mixamo_armature_at_24_fps(blender):
+    keys = list(range(0, 8)) + [32, 56, 80, 96]
+    d = blender("mixamo", bvh_keys=keys)
+    assert d["fill"] == (["FINISHED"], []), d["fill"]
+    assert d["fps"] == 24 and d["thinned_frames"] == keys
+    w = np.array(d["world"])
+    truth = np.array(d["truth"])
+    assert np.abs(w[keys] - truth).max() < 1e-3             # keys kept (cm)
+    hips = w[:, 0]
+    # the character walks between the keys (the sample walk moves along +Z, about 1.3 m/s)
+    speed = np.linalg.norm(np.diff(hips[:, [0, 2]], axis=0), axis=-1) * 24 / 100
+    assert 0.5 < np.median(speed[8:32]) < 2.5
+    # no frame jumps by more than twice the fastest key-to-key step
+    step = np.linalg.norm(np.diff(w, axis=0), axis=-1).max(axis=-1)
+    assert step[8:].max() < 30, step.max()                  # cm per 1/24 s
+    assert d["bones"][0] == "mixamorig:Hips"
+
+
+def test_bad_input_is_one_clear_report_and_changes_nothing(blender, tmp_path):
+    corrupt = tmp_path / "corrupt.onnx"
+    corrupt.write_bytes(b"\x08\x07 not an onnx model")
+    d = blender("bad", glb=str(REPO / "samples" / "stage.glb"), corrupt=str(corrupt))
+
+    def one(key, *words):
+        res, msgs = d[key]
+        assert res == ["CANCELLED"] and len(msgs) == 1, (key, d[key])
+        text = msgs[0].lower()
+        assert "traceback" not in text and all(w.lower() in text for w in words), (key, msgs[0])
+    one("no_armature", "no armature")
+    one("mesh_active", "no armature")
+    one("missing_model", "/nonexistent/model.onnx", "no such model file")
+    one("corrupt_model", "corrupt.onnx", "not a readable onnx model")
+    one("constraint", "calf_l", "constraints", "not baked")
+    one("bad_rig", "cannot map the rig", "LeftUpLeg")
+    one("one_key", "1 keyed frame", "at least two keys")
+    for k in ("missing_model", "corrupt_model", "constraint", "bad_rig", "one_key"):
+        assert d[k + "_unchanged"], k
