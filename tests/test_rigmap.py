@@ -77,7 +77,7 @@ def test_auto_match_without_preset():
 
 def test_unmappable_rig_names_what_is_missing():
     sk = _chain_skeleton(["a", "b", "c"], [-1, 0, 1])
-    with pytest.raises(RigMapError, match="Hips"):
+    with pytest.raises(RigMapError, match=r"weird\.bvh: .*no humanoid structure.*hips.*usdinbetween rigmap"):
         RigMap.build(sk, None, source_name="weird.bvh")
 
 

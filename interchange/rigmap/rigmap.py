@@ -26,6 +26,7 @@ from ..kinematics import fk, local_from_global_rotations
 from ..skeleton import Skeleton, lafan1
 from . import names as nm
 from .reference import globals_from_axes, reference_globals
+from .structure import StructureError, StructureMatch, match_structure
 
 LAFAN1_JOINTS = lafan1().names
 
@@ -98,6 +99,21 @@ def _transfer(deltas_known: dict[int, np.ndarray], ref: np.ndarray, parents, res
     return quat.normalize(G)
 
 
+def _preset_poses(preset: dict, src: Skeleton) -> list[tuple[np.ndarray, str]]:
+    """The standing reference poses a preset stores: explicit axes or local rotations."""
+    out = []
+    calib = preset.get("calibration", "rest")
+    if isinstance(calib, dict) and "axes" in calib:
+        out.append((local_from_global_rotations(globals_from_axes(src.names, calib["axes"]), src.parents), "preset axes"))
+    if "calibration_pose" in preset:
+        pose = src.rest_rotations.copy()
+        for n, q in preset["calibration_pose"].items():
+            if n in src.names:
+                pose[src.index(n)] = q
+        out.append((pose, f"preset pose ({preset.get('calibration_source', 'stored')})"))
+    return out
+
+
 @dataclass
 class RigMap:
     """A source rig <-> LaFAN1 correspondence with calibrated reference poses."""
@@ -110,6 +126,10 @@ class RigMap:
     scale: float = 1.0                      # LaFAN1 leg length / source leg length
     target: Skeleton = field(default_factory=lafan1)
     notes: list[str] = field(default_factory=list)
+    structure: StructureMatch | None = None   # per-joint confidence and reason, when found by structure
+    placements: list = field(default_factory=list)  # (joint, LaFAN1-parent joint, offset): not a parent chain
+    body_height: float = 0.0                # LaFAN1 height in the canonical T-pose (cm)
+    bounds: dict = field(default_factory=dict)  # LaFAN1 joint -> proportion mismatch bound (cm, LaFAN1 scale)
 
     # ----------------------------------------------------------------- building
     @classmethod
@@ -121,12 +141,10 @@ class RigMap:
         where = source_name or skeleton.name or "rig"
         names = skeleton.names
         preset_data: dict = {}
+        structure = None
+        notes: list[str] = []
         if rig is None or rig == "auto":
-            pname, mapping = nm.choose_preset(names)
-            if pname:
-                preset_data = nm.load_preset(pname)
-            else:
-                pname, mapping = "auto", nm.auto_match(names, skeleton.parents)
+            pname, mapping, preset_data, structure, notes = cls._auto(skeleton, calibration_pose, where)
         elif isinstance(rig, dict) or str(rig).endswith(".json"):
             if isinstance(rig, dict):
                 data, src = rig, "map"
@@ -146,9 +164,38 @@ class RigMap:
             raise RigMapError(f"{where}: cannot map the rig onto LaFAN1 (preset {pname}): no joint for {', '.join(missing)}. "
                               f"Joints found: {', '.join(names[:30])}{' ...' if len(names) > 30 else ''}. "
                               f"Write a JSON map ({{\"joints\": {{\"Hips\": \"<your hips>\", ...}}}}) and pass it with --rig.")
-        rm = cls(source=skeleton, mapping=mapping, preset=pname)
+        rm = cls(source=skeleton, mapping=mapping, preset=pname, notes=notes, structure=structure)
         rm._calibrate(preset_data, calibration_pose, where)
         return rm
+
+    @staticmethod
+    def _auto(skeleton: Skeleton, calibration_pose, where: str):
+        """The map found by structure (``structure.py``), names as hints. A preset whose
+        names fit gives the same map (then its calibration data is used); where they
+        disagree structure wins. When no humanoid structure is found (an IK-style rig whose
+        feet are not below the legs) a preset that fits by names is used, else RigMapError."""
+        names = skeleton.names
+        pname, pmap = nm.choose_preset(names)
+        poses = [(skeleton.rest_rotations, "rest pose")]
+        if pname:  # a known rig whose rest pose is not standing (LaFAN1, Bandai): its stored pose
+            poses += _preset_poses(nm.load_preset(pname), skeleton)
+        if calibration_pose is not None:
+            poses.append((np.asarray(calibration_pose, float), "first frame of the clip"))
+        try:
+            st = match_structure(skeleton, poses, hints=pmap if pname else None)
+        except StructureError as e:
+            if pname:
+                return pname, pmap, nm.load_preset(pname), None, [
+                    f"structure: {e}; mapped by the names of preset {pname}"]
+            raise RigMapError(f"{where}: cannot map the rig onto LaFAN1: {e}. Run `usdinbetween rigmap {where} -o map.json`, "
+                              "check and edit the map, and pass it with --rig-map map.json") from None
+        notes = [f"joints found by structure in the {st.pose}"] + st.notes
+        if pname and pmap == st.mapping:
+            return pname, st.mapping, nm.load_preset(pname), st, notes
+        if pname:
+            diff = [k for k in st.mapping if pmap.get(k) != st.mapping[k]]
+            notes.append(f"preset {pname} disagrees on {', '.join(diff)}: structure wins")
+        return "structure", st.mapping, {}, st, notes
 
     def _calibrate(self, preset: dict, calibration_pose, where: str) -> None:
         tgt = self.target
@@ -157,16 +204,7 @@ class RigMap:
         tmap = {n: i for i, n in enumerate(tgt.names)}
         self.target_ref = reference_globals(tgt.offsets, tgt.parents, local_from_global_rotations(tg, tgt.parents), tmap)
         src = self.source
-        calib = preset.get("calibration", "rest")
-        candidates = []  # (pose, note): the first standing one is used
-        if isinstance(calib, dict) and "axes" in calib:
-            candidates.append((local_from_global_rotations(globals_from_axes(src.names, calib["axes"]), src.parents), "preset axes"))
-        if "calibration_pose" in preset:
-            pose = src.rest_rotations.copy()
-            for n, q in preset["calibration_pose"].items():
-                if n in src.names:
-                    pose[src.index(n)] = q
-            candidates.append((pose, f"preset pose ({preset.get('calibration_source', 'stored')})"))
+        candidates = _preset_poses(preset, src)  # (pose, note): the first standing one is used
         candidates.append((src.rest_rotations, "rest pose"))
         if calibration_pose is not None:
             candidates.append((np.asarray(calibration_pose, float), "first frame of the clip"))
@@ -178,6 +216,53 @@ class RigMap:
         _, sp = fk(pose, src.offsets, src.parents)
         _, tp = fk(quat.identity((len(tgt),)), tgt.offsets, tgt.parents)
         self.scale = _leg_length(tp, tmap) / _leg_length(sp, self.mapping)
+        self._chains(pose, where)
+
+    def lafan1_parent(self, name: str) -> str | None:
+        """The nearest LaFAN1 ancestor of ``name`` that the map drives."""
+        tgt = self.target
+        p = tgt.parents[tgt.index(name)]
+        while p >= 0 and self.mapping.get(tgt.names[p]) is None:
+            p = tgt.parents[p]
+        return tgt.names[p] if p >= 0 else None
+
+    def _chains(self, pose, where: str) -> None:
+        """Mapped joints whose LaFAN1 parent is not among their ancestors on the rig (feet
+        or hands parented to the root or a control bone): from_lafan1 places them through
+        global transforms, keeping their offset from that parent in the calibration pose.
+        Also the per-joint proportion bounds that :func:`check_output` allows."""
+        src, tgt, m = self.source, self.target, self.mapping
+        G, P = fk(np.asarray(pose, float), src.offsets, src.parents)
+        _, TP = fk(local_from_global_rotations(self.target_ref, tgt.parents), tgt.offsets, tgt.parents)
+        tm = {n: i for i, n in enumerate(tgt.names)}
+        low = [tm[n] for n in ("LeftFoot", "RightFoot", "LeftToe", "RightToe")]
+        self.body_height = float(TP[tm["Head"], 1] - TP[low, 1].min())
+        mid_s = 0.5 * (P[m["LeftUpLeg"]] + P[m["RightUpLeg"]])
+        mid_t = 0.5 * (TP[tm["LeftUpLeg"]] + TP[tm["RightUpLeg"]])
+        self.bounds = {"Hips": float(self.scale * np.linalg.norm(P[m["Hips"]] - mid_s) + np.linalg.norm(TP[tm["Hips"]] - mid_t))}
+        self.placements = []
+        for n, j in m.items():
+            if j is None or n == "Hips":
+                continue
+            pn = self.lafan1_parent(n)
+            a = m[pn]
+            ls = self.scale * float(np.linalg.norm(P[j] - P[a]))
+            lt = float(np.linalg.norm(TP[tm[n]] - TP[tm[pn]]))
+            self.bounds[n] = self.bounds[pn] + min(abs(ls - lt), 0.25 * lt)
+            anc, k = set(), src.parents[j]
+            while k >= 0:
+                anc.add(int(k))
+                k = src.parents[k]
+            if a in anc:
+                continue
+            if src.channels is not None and not any(c.lower().endswith("position") for c in src.channels[j]):
+                raise RigMapError(f"{where}: joint {src.names[j]!r} (LaFAN1 {n}) is not below {src.names[a]!r} ({pn}) on this rig "
+                                  f"and has no position channels in the BVH, so it cannot follow the {pn}: give it "
+                                  "position channels, or map it onto a joint of the chain")
+            self.placements.append((int(j), int(a), quat.inv_rotate(G[a], P[j] - P[a])))
+        if self.placements:
+            self.notes.append("not a parent chain: " + ", ".join(
+                f"{src.names[j]} placed from {src.names[a]}" for j, a, _ in self.placements))
 
     def _plausible(self, pose) -> bool:
         m = self.mapping
@@ -245,6 +330,11 @@ class RigMap:
             p = src.parents[hips]
             pg, pp = fk(local, pos, src.parents)
             pos[:, hips] = self._root_translation(G, src.offsets, src.parents, self.mapping, mid, hips, pp[:, p], pg[:, p])
+        for j, a, r in self.placements:  # joints whose LaFAN1 parent is not their parent here
+            gr, gp = fk(local, pos, src.parents)
+            want = gp[:, a] + quat.rotate(gr[:, a], r)
+            p = src.parents[j]
+            pos[:, j] = want if p < 0 else quat.inv_rotate(gr[:, p], want - gp[:, p])
         return Clip(src, local, pos, fps=clip.fps, keys=clip.keys.copy(), name=clip.name, source=clip.source, meta=dict(clip.meta))
 
     def _check_clip(self, clip: Clip) -> None:
@@ -269,3 +359,28 @@ class RigMap:
 
     def to_json(self) -> dict:
         return {"preset": self.preset, "joints": {n: s for n, s in self.correspondence()}}
+
+
+def check_output(rm: RigMap, out: Clip, lafan: Clip, where: str = "", tolerance: float = 0.05) -> float:
+    """Compare the mapped joints' world positions of ``out`` (on the rig, scaled onto
+    LaFAN1) with ``lafan`` (the clip it was made from); raise RigMapError when one is off by
+    more than the rigs' proportion difference along its chain plus ``tolerance`` x body
+    height. Returns the worst excess (fraction of body height, <= tolerance)."""
+    if not out.skeleton.same_topology(rm.source) or not lafan.skeleton.same_topology(rm.target) or out.num_frames != lafan.num_frames:
+        raise RigMapError(f"{where or 'output'}: the clip to check is not the rig map's source clip of the same length")
+    _, ps = fk(out.rotations, out.positions, rm.source.parents)
+    _, pl = fk(lafan.rotations, lafan.positions, rm.target.parents)
+    names = [n for n, j in rm.mapping.items() if j is not None]
+    src = np.array([rm.mapping[n] for n in names])
+    tgt = np.array([rm.target.index(n) for n in names])
+    err = np.linalg.norm(ps[:, src] * rm.scale - pl[:, tgt], axis=-1)  # (T, K)
+    allow = np.array([rm.bounds.get(n, 0.0) for n in names])
+    H = rm.body_height or 1.0
+    excess = (err - allow[None]) / H
+    t, k = np.unravel_index(int(np.argmax(excess)), excess.shape)
+    if excess[t, k] > tolerance:
+        raise RigMapError(f"{where or 'output'}: after carrying the result back onto the rig, joint {rm.source.names[src[k]]!r} "
+                          f"(LaFAN1 {names[k]}) is {err[t, k]:.1f} cm from the model's pose at frame {t} "
+                          f"({100 * err[t, k] / H:.0f}% of body height); the rig map is wrong for this rig. "
+                          "Check it with `usdinbetween rigmap FILE` and pass a corrected one with --rig-map")
+    return float(max(excess.max(), 0.0))
