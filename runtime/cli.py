@@ -21,7 +21,7 @@ from pathlib import Path
 
 from usdinbetween.interchange.errors import UsdInbetweenError
 
-COMMANDS = ("fill", "transition", "convert", "convert-dataset", "info", "preview")
+COMMANDS = ("fill", "transition", "convert", "convert-dataset", "info", "preview", "rigmap")
 
 
 def _read(path, **kw):
@@ -109,6 +109,9 @@ def _back(filled, rm, original):
     out.rotations[k] = original.rotations[k]
     out.positions[k] = original.positions[k]
     out.keys = k.copy()
+    if rm is not None:  # never a silently broken output (a wrong map, joints that cannot follow)
+        from usdinbetween.interchange.rigmap import check_output
+        check_output(rm, out, filled, where=original.source or "output")
     return out
 
 
@@ -320,6 +323,26 @@ def _check_options(a) -> None:
         limits.check_frames("--frames", a.frames)
 
 
+def cmd_rigmap(a) -> int:
+    """The rig map found for FILE: LaFAN1 joint, rig joint, confidence and reason, the
+    joints skipped and why; ``-o`` writes it as the editable JSON that --rig-map takes."""
+    import json
+    from usdinbetween.interchange.fileio import atomic_open, check_not_input
+    from usdinbetween.interchange.rigmap import RigMap
+    if a.output:
+        check_not_input(a.output, a.file)
+    clip = _read_input(a)
+    rm = RigMap.build(clip.skeleton, a.rig_map, calibration_pose=clip.rotations[0], source_name=a.file)
+    print(f"{a.file}: {len(clip.skeleton)} joints")
+    print(rm.table())
+    if a.output:
+        with atomic_open(a.output) as f:
+            json.dump(rm.to_json(), f, indent=2)
+            f.write("\n")
+        print(f"wrote {a.output}: edit it and pass it with --rig-map {a.output}")
+    return 0
+
+
 def _model_options(p):
     p.add_argument("--model", default=None, help="ONNX model (default: the shipped model)")
     p.add_argument("--rig-map", default=None, help="preset name or JSON map (default: chosen by joint names)")
@@ -375,6 +398,13 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--rig-map", default=None)
     i.add_argument("--animation", default=None, help="the animation whose frames and keys are shown")
     i.set_defaults(func=cmd_info)
+    r = sub.add_parser("rigmap", help="the detected rig map: confidence and reason per joint; -o writes the editable JSON")
+    r.add_argument("file")
+    r.add_argument("-o", "--output", default=None, help="write the map as JSON (for --rig-map)")
+    r.add_argument("--rig-map", default=None, help="check a preset name or JSON map instead of detecting one")
+    r.add_argument("--skeleton", default=None, help="USD: the Skeleton prim path when the stage has several")
+    r.add_argument("--animation", default=None, help="the animation (name or index) whose first frame is a fallback standing pose")
+    r.set_defaults(func=cmd_rigmap)
     return p
 
 

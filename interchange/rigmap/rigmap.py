@@ -357,8 +357,46 @@ class RigMap:
         lines += [f"  note: {n}" for n in self.notes]
         return "\n".join(lines)
 
+    def detail(self) -> dict[str, tuple[float | None, str]]:
+        """LaFAN1 joint -> (confidence or None, reason)."""
+        if self.structure is not None:
+            return {n: (jm.confidence, jm.reason) for n, jm in self.structure.detail.items()}
+        how = "given by the map" if self.preset.startswith("json") else f"joint names of preset {self.preset}"
+        return {n: (None, how if s is not None else "not mapped: interpolated") for n, s in self.correspondence()}
+
+    def skipped(self) -> dict[str, str]:
+        """Source joints left unmapped -> why."""
+        if self.structure is not None:
+            return {self.source.names[j]: why for j, why in self.structure.skipped.items()}
+        mapped = {s for s in self.mapping.values() if s is not None}
+        return {n: "not in the map: follows its neighbours" for j, n in enumerate(self.source.names) if j not in mapped}
+
+    def table(self) -> str:
+        """The map as a table (LaFAN1 joint, rig joint, confidence, reason) and the skipped joints."""
+        d = self.detail()
+        w = max([len(s or "-") for _, s in self.correspondence()] + [9])
+        lines = [f"rig map: {self.preset}; root scale {self.scale:.4f} (LaFAN1 leg / rig leg)",
+                 f"  {'LaFAN1':<14} {'rig joint':<{w}} {'conf':>4}  reason"]
+        for n, s in self.correspondence():
+            c, why = d[n]
+            lines.append(f"  {n:<14} {s or '-':<{w}} {'' if c is None else f'{c:.2f}':>4}  {why}")
+        sk = self.skipped()
+        if sk:
+            lines.append(f"  skipped ({len(sk)}):")
+            groups: dict[str, list[str]] = {}
+            for n, why in sk.items():
+                groups.setdefault(why, []).append(n)
+            for why, ns in groups.items():
+                lines.append(f"    {', '.join(ns[:12])}{' ...' if len(ns) > 12 else ''}: {why}")
+        lines += [f"  note: {n}" for n in self.notes]
+        return "\n".join(lines)
+
     def to_json(self) -> dict:
-        return {"preset": self.preset, "joints": {n: s for n, s in self.correspondence()}}
+        """The editable map ``{"joints": {LaFAN1: rig joint or null}}`` that --rig-map takes,
+        with the confidence and reason of each joint and the skipped joints beside it."""
+        d = self.detail()
+        return {"preset": self.preset, "joints": {n: s for n, s in self.correspondence()},
+                "confidence": {n: d[n][0] for n in d}, "reason": {n: d[n][1] for n in d}, "skipped": self.skipped()}
 
 
 def check_output(rm: RigMap, out: Clip, lafan: Clip, where: str = "", tolerance: float = 0.05) -> float:
