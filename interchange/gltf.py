@@ -638,8 +638,11 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
         t = _accessor(doc, s.get("input"), f"sampler {si} input")[:, 0]
         if t.size == 0 or not np.isfinite(t).all():
             raise InputError(f"{where}: sampler {si} has empty or non-finite key times")
-        if (np.diff(t) < 0).any():
-            raise InputError(f"{where}: sampler {si} key times are not increasing")
+        if (np.diff(t) <= 0).any():
+            k = int(np.argmax(np.diff(t) <= 0))
+            what = "repeats" if t[k + 1] == t[k] else "comes before"
+            raise InputError(f"{where}: sampler {si} key times are not increasing (key {k + 1} at {t[k + 1]:g} s "
+                             f"{what} key {k} at {t[k]:g} s)")
         out = _accessor(doc, s.get("output"), f"sampler {si} output")
         width = 4 if prop == "rotation" else 3
         need = len(t) * (3 if interp == "CUBICSPLINE" else 1)

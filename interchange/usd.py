@@ -9,7 +9,8 @@ Reading (``.usda``, ``.usdc``, ``.usd``, ``.usdz``)
     when authored and unique, else the last path element of each token (else the whole
     token). The rest pose is ``restTransforms`` (joint-local), or is derived from
     ``bindTransforms`` (skeleton space) when those are missing. Every integer time code in
-    the stage's [start, end] range becomes a frame, sampled with USD's own interpolation;
+    the stage's [start, end] range (widened to the animation's own time samples, for a
+    stage holding clips of several lengths) becomes a frame, sampled with USD's own interpolation;
     fps = timeCodesPerSecond. Joints the animation leaves out take their rest transform.
     ``keys`` are the authored time samples of ``rotations`` and ``translations`` (union),
     except when the file carries ``customData.usdinbetween.keyTimeCodes`` on the
@@ -387,6 +388,8 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
     samples = sorted(set(tr_attr.GetTimeSamples()) | set(rot_attr.GetTimeSamples()))
     if stage.HasAuthoredTimeCodeRange():
         start, end = float(stage.GetStartTimeCode()), float(stage.GetEndTimeCode())
+        if samples and end >= start:   # a stage with several clips: cover the chosen one's samples too
+            start, end = min(start, float(samples[0])), max(end, float(samples[-1]))
     elif samples:
         start, end = float(samples[0]), float(samples[-1])
     else:
@@ -471,6 +474,10 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
             kt = np.asarray(list(stored), dtype=np.float64).reshape(-1)
         except (TypeError, ValueError):
             kt = np.zeros(0)  # not a list of numbers
+        if kt.size > 1 and np.isfinite(kt).all() and (np.diff(kt) <= 0).any():
+            k = int(np.argmax(np.diff(kt) <= 0))
+            raise InputError(f"{where}: customData {KEYS_CUSTOM_DATA} key time codes are not increasing "
+                             f"({kt[k + 1]:g} after {kt[k]:g}); list each key once, in order")
         if kt.size and np.isfinite(kt).all() and (kt >= start - 1e-6).all() and (kt <= end + 1e-6).all():
             key_times = kt
         else:
