@@ -258,6 +258,10 @@ def read_bvh(path, text: str | None = None) -> Clip:
     fps = 1.0 / frame_time
     if abs(fps - round(fps)) < 1e-3 * fps:
         fps = float(round(fps))
+    else:   # NTSC rates (23.976, 29.97, 59.94) written with a rounded frame time
+        for ntsc in (24000 / 1001, 30000 / 1001, 60000 / 1001, 120000 / 1001):
+            if abs(fps - ntsc) < 2e-6 * ntsc:
+                fps = ntsc
     return Clip(skel, quat.unroll(rot, axis=0), pos, fps=fps, name=Path(path).stem, source=path)
 
 

@@ -201,7 +201,7 @@ def test_fill_command_keeps_the_source_rate_and_key_times(tmp_path, capture, ext
     got = formats.read_clip(out)
     if ext == ".bvh":
         got.keys = inp.keys.copy()        # BVH stores no keys
-    assert got.fps == pytest.approx(fps, rel=1e-6) and got.num_frames == inp.num_frames
+    assert got.fps == inp.fps == pytest.approx(fps, rel=1e-12) and got.num_frames == inp.num_frames
     k = inp.keys
     assert np.array_equal(got.keys, k)
     assert np.abs(got.rotations[k] - inp.rotations[k]).max() < 1e-5
