@@ -264,7 +264,11 @@ def cmd_convert(a) -> int:
     from usdinbetween.interchange.fileio import check_not_input
     check_not_input(a.output, a.input)
     _, clip = _read_spec(a.input, getattr(a, "animation", None))
-    out, rm = to_rig(clip, a.rig)
+    fps = getattr(a, "fps", None)
+    if fps is not None and not (fps > 0 and fps < float("inf")):
+        from usdinbetween.interchange.errors import InputError
+        raise InputError(f"{a.input}: --fps {fps} is not a positive frame rate")
+    out, rm = to_rig(clip, a.rig, fps=fps if fps is not None else clip.fps)   # the source's own rate unless told
     _write(out, a.output)
     print(f"{a.input} -> {a.output}: {out.num_frames} frames on {out.skeleton.name}"
           + (f" (rig map {rm.preset}, scale {rm.scale:.3f})" if rm else ""))
@@ -385,6 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("output")
     c.add_argument("--rig", default="lafan1", help="lafan1 (default), a preset name, or a JSON map")
     c.add_argument("--animation", default=None, help="the animation to convert (see `usdinbetween info`)")
+    c.add_argument("--fps", type=float, default=None, help="resample to this frame rate (default: the source's own)")
     c.set_defaults(func=cmd_convert)
     d = sub.add_parser("convert-dataset", help="convert a folder tree of BVH files (or .tar.xz archives) onto LaFAN1")
     d.add_argument("src")

@@ -229,6 +229,12 @@ def test_transition_and_preview_at_24fps(tmp_path, capture, capsys):
     A = formats.read_clip(a)
     assert got.fps == 24.0 and got.num_frames == 20 + 12 + 24
     assert np.abs(got.rotations[:20] - A.rotations).max() < 1e-5
+    usd = tmp_path / "ab.usda"                                  # convert keeps the rate and time codes
+    assert cli.main(["convert", str(out), str(usd)]) == 0
+    conv = formats.read_clip(usd)
+    assert conv.fps == 24.0 and conv.num_frames == got.num_frames and conv.meta["timeCodesPerSecond"] == 24.0
+    assert cli.main(["convert", str(out), str(tmp_path / "ab30.bvh"), "--fps", "30"]) == 0
+    assert read_bvh(tmp_path / "ab30.bvh").fps == 30.0
     png = tmp_path / "ab.png"
     assert cli.main(["preview", str(out), "-o", str(png), "--frames", "3"]) == 0
     assert png.stat().st_size > 1000
