@@ -11,9 +11,9 @@ Method (small pure functions on joint positions):
    the first of them Spine and the one nearest the middle Spine1 (one joint: Spine1 absent;
    none: Spine and Spine1 absent). **Head**: the chain from the chest that goes up, to its
    first fork or leaf (an end marker such as ``HeadTop_End`` dropped); the first joint of it
-   is the Neck.
-3. **Legs**: the ankle is the first joint low on the leg where the chain turns forward (the
-   foot); the thigh and knee are the pair of joints above it with straight segments
+   is the Neck. The chain stops where it turns sharply (a face root or jaw).
+3. **Legs**: the ankle is a joint low on the leg (preferably where the chain turns forward,
+   the foot) with the best thigh and knee above it: the thigh and knee are the pair of joints above it with straight segments
    (collinear twist joints inside them are skipped) whose length ratio is nearest LaFAN1's
    thigh/shin ratio; the toe is the joint about 3/4 along the foot. **Arms**: the hand is the
    first joint where fingers fork off (twist / roll children lying on the bone do not
@@ -300,14 +300,18 @@ def _parse_arm(rig: _Rig, start):
     return {"match": out, "path": path}, ""
 
 
-def _parse_head(rig: _Rig, start, chest, torso):
+def _parse_head(rig: _Rig, start, leg, up):
     K = [start]
     while len(rig.children[K[-1]]) == 1:
-        K.append(rig.children[K[-1]][0])
+        c = rig.children[K[-1]][0]
+        prev = rig.P[K[-1]] - rig.P[rig.parents[K[-1]]]
+        if _angle_deg(rig.P[c] - rig.P[K[-1]], prev if np.linalg.norm(prev) > 1e-6 else up) > 60.0:
+            break  # a face root / jaw / eye turning forward: the neck chain ends here
+        K.append(c)
     last = K[-1]
     if len(K) >= 2 and not rig.children[last] and last not in rig.end:
         seg = np.linalg.norm(rig.P[last] - rig.P[K[-2]])
-        if _MARKER.search(rig.names[last]) or seg > 0.45 * torso:
+        if _MARKER.search(rig.names[last]) or seg > 0.18 * leg:  # a head-top marker (LaFAN1's neck is 0.14 leg)
             K = K[:-1]
     head = JointMatch(K[-1], 0.95, "top of the neck chain from the chest (its first fork or leaf)")
     neck = (JointMatch(K[0], 0.9, f"first joint above the chest ({len(K) - 1} neck joint(s))") if len(K) >= 2
@@ -399,7 +403,7 @@ def _try_hips(rig: _Rig, h, hints: dict):
             continue
         score = sum(r["length"] for r, _ in pl) + torso
         cand = dict(h=h, C=C, up=up, torso=torso, legs=[r for r, _ in pl], arms=[r for r, _ in pa],
-                    head=_parse_head(rig, head_child, C, torso), helpers=helpers, score=score)
+                    head=_parse_head(rig, head_child, 0.5 * sum(r["length"] for r, _ in pl), up), helpers=helpers, score=score)
         if best is None or cand["score"] > best["score"]:
             best = cand
     return best, why
