@@ -22,6 +22,7 @@ MAX_SAMPLES = 8_000_000                  # frames x joints of one clip (about 45
 MAX_DURATION_S = 3 * 3600.0              # seconds from the first to the last frame
 MIN_FPS, MAX_FPS = 0.1, 1000.0           # frame rates (BVH 1 / Frame Time, USD timeCodesPerSecond, glTF)
 MAX_ABS_VALUE = 1e7                      # a translation / offset / BVH channel value, in file units
+MAX_TIME_CODE = 1e9                      # |USD startTimeCode / endTimeCode / sublayer offset|
 
 TABLE = (
     ("input file size", f"{MAX_FILE_BYTES // 2**20} MiB"),
@@ -34,6 +35,7 @@ TABLE = (
     ("animation duration", f"{MAX_DURATION_S / 3600:g} h"),
     ("frame rate", f"{MIN_FPS:g} to {MAX_FPS:g} fps"),
     ("a translation or channel value", f"+-{MAX_ABS_VALUE:g} (file units)"),
+    ("USD time codes and sublayer offsets", f"+-{MAX_TIME_CODE:g}; sublayer scale 0.001 to 1000"),
 )
 
 

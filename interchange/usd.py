@@ -144,10 +144,34 @@ def _open_stage(path: str):
         raise InputError(f"{path}: cannot open as USD")
     errors = list(stage.GetCompositionErrors()) if hasattr(stage, "GetCompositionErrors") else []
     if errors:
-        msgs = "; ".join(str(e).strip() for e in errors[:5])
+        from .diagnostics import _text
+        msgs = "; ".join(_text(lambda e=e: str(e)) for e in errors[:5])
         more = f" (and {len(errors) - 5} more)" if len(errors) > 5 else ""
         raise InputError(f"{path}: composition error: {msgs}{more}; fix or restore the missing layers")
+    _check_layer_timing(stage, path)
     return stage
+
+
+def _check_layer_timing(stage, path: str) -> None:
+    """Every layer's frame rates, time codes and sublayer offsets in range before any time
+    sample is asked for (USD itself hangs on a sublayer mapped by 1e-320 time codes per
+    second)."""
+    for layer in stage.GetUsedLayers():
+        name = Path(str(layer.realPath or layer.identifier)).name
+        if layer.HasTimeCodesPerSecond():
+            limits.check_fps(f"{path}: layer {name} timeCodesPerSecond", layer.timeCodesPerSecond)
+        if layer.HasFramesPerSecond():
+            limits.check_fps(f"{path}: layer {name} framesPerSecond", layer.framesPerSecond)
+        for key in ("startTimeCode", "endTimeCode"):
+            if getattr(layer, f"Has{key[0].upper()}{key[1:]}")():
+                v = float(getattr(layer, key))
+                if not (np.isfinite(v) and abs(v) <= limits.MAX_TIME_CODE):
+                    raise InputError(f"{path}: layer {name} {key} {v:g} is beyond +-{limits.MAX_TIME_CODE:g} (the limit)")
+        for off in layer.subLayerOffsets:
+            if not (np.isfinite(off.offset) and abs(off.offset) <= limits.MAX_TIME_CODE
+                    and np.isfinite(off.scale) and 1e-3 <= off.scale <= 1e3):
+                raise InputError(f"{path}: layer {name} has a sublayer time offset {off.offset:g} / scale {off.scale:g} "
+                                 f"out of range (offset within +-{limits.MAX_TIME_CODE:g}, scale 0.001 to 1000)")
 
 
 def _all_of(stage, schema_name: str) -> list:
