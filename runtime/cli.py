@@ -84,6 +84,12 @@ def _to_lafan(clip, rig_map, where):
     return rm.to_lafan1(clip), rm
 
 
+def _ancestors(parents, j):
+    while parents[j] >= 0:
+        j = parents[j]
+        yield j
+
+
 def _back(filled, rm, original):
     """The filled LaFAN1 clip on the original rig: key frames are copied from the input
     unchanged; joints the rig map does not drive (fingers, twist bones, ...) are slerped
@@ -97,7 +103,11 @@ def _back(filled, rm, original):
         out.meta = {**original.meta, **filled.meta}
         out.name, out.source = original.name, original.source
         mapped = {j for j in rm.mapping.values() if j is not None} | {rm.mapping["Hips"]}
-        extra = [j for j in range(len(original.skeleton)) if j not in mapped]
+        # only joints with no mapped joint below them: slerping one inside a mapped chain
+        # (UE5 spine_02/04, neck_02) would move everything the model placed above it
+        par = original.skeleton.parents
+        above = {int(a) for m in mapped for a in _ancestors(par, m)}
+        extra = [j for j in range(len(original.skeleton)) if j not in mapped and j not in above]
         kidx = np.flatnonzero(original.keys)
         if extra and len(kidx) > 1:
             for a, b in zip(kidx[:-1], kidx[1:]):

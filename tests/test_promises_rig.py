@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import usdinbetween.interchange.rigmap as _rigmap_pkg
 from usdinbetween.interchange import quat
 from usdinbetween.interchange.clip import Clip
 from usdinbetween.interchange.kinematics import fk
@@ -30,7 +31,7 @@ from usdinbetween.interchange.skeleton import Skeleton, lafan1
 
 from conftest_shared import BANDAI
 
-PRESETS = Path(__file__).resolve().parents[1] / "interchange" / "rigmap" / "presets"
+PRESETS = Path(_rigmap_pkg.__file__).resolve().parent / "presets"
 LAFAN = lafan1().names
 PARENT = {"Hips": None, "LeftUpLeg": "Hips", "LeftLeg": "LeftUpLeg", "LeftFoot": "LeftLeg", "LeftToe": "LeftFoot",
           "RightUpLeg": "Hips", "RightLeg": "RightUpLeg", "RightFoot": "RightLeg", "RightToe": "RightFoot",
