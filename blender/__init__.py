@@ -39,6 +39,8 @@ class Settings(bpy.types.PropertyGroup):
     foot_lock: BoolProperty(name="Foot Lock", default=True, description="Lock the feet while they are in contact (IK)")
     replace: BoolProperty(name="Replace Action", default=False,
                           description="Write the filled motion into the action itself instead of a new one")
+    align: BoolProperty(name="Align B", default=True,
+                        description="Move and turn B so that it continues A's path (off: B stays where it is)")
     frames: IntProperty(name="Frames", default=30, min=1, soft_max=120, description="Length of the transition")
     count: IntProperty(name="Count", default=3, min=1, soft_max=16, description="Number of variations")
     action_a: PointerProperty(name="A", type=bpy.types.Action, description="The action the transition starts from")
@@ -150,7 +152,7 @@ class USDINBETWEEN_OT_transition(_Base, bpy.types.Operator):
         from . import ops
         s = context.scene.usdinbetween
         act = ops.transition(context.active_object, context.scene, opts, s.action_a, s.action_b, s.frames,
-                             progress=prog)
+                             align=s.align, progress=prog)
         return f"transition written to action {act.name!r}"
 
 
@@ -182,6 +184,7 @@ class USDINBETWEEN_PT_panel(bpy.types.Panel):
         col.separator()
         col.prop(s, "action_a")
         col.prop(s, "action_b")
+        col.prop(s, "align")
         row = col.row(align=True)
         row.prop(s, "frames")
         row.operator(USDINBETWEEN_OT_transition.bl_idname)

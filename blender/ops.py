@@ -131,9 +131,10 @@ def variations(obj, scene, opts: Options, k: int, progress=None):
     return made
 
 
-def transition(obj, scene, opts: Options, action_a, action_b, frames: int, progress=None):
-    """A new action: A, ``frames`` generated frames, then B (moved to continue A), as the
-    command line's ``usdinbetween transition A B --frames N``."""
+def transition(obj, scene, opts: Options, action_a, action_b, frames: int, align: bool = True, progress=None):
+    """A new action: A, ``frames`` generated frames, then B, as the command line's
+    ``usdinbetween transition A B --frames N`` (``align``: B moved and turned to continue A;
+    off: ``--no-align``, B where it is)."""
     if frames < 1:
         raise InputError(f"transition: the number of frames must be at least 1 (got {frames})")
     if action_a is None or action_b is None:
@@ -151,7 +152,8 @@ def transition(obj, scene, opts: Options, action_a, action_b, frames: int, progr
                          f"transitions only: set the scene to 30 fps")
     la, rm = cli._to_lafan(A, _rig_map(opts), A.source)
     lb = rm.to_lafan1(B) if rm else B
-    lb = cli._align_start(la, lb, n)
+    if align:
+        lb = cli._align_start(la, lb, n)
     rot = np.concatenate([la.rotations, np.repeat(la.rotations[-1:], n, 0), lb.rotations])
     pos = np.concatenate([la.positions, np.repeat(la.positions[-1:], n, 0), lb.positions])
     keys = np.concatenate([np.ones(len(la), bool), np.zeros(n, bool), np.ones(len(lb), bool)])
@@ -159,14 +161,15 @@ def transition(obj, scene, opts: Options, action_a, action_b, frames: int, progr
     joined = Clip(la.skeleton, quat.unroll(rot), pos, fps=la.fps, keys=keys, name=name, source=A.source)
     filled, _ = inbetweener(opts).fill(joined, sigma=opts.sigma, seed=opts.seed, blend=opts.blend,
                                        foot_ik=opts.foot_lock, progress=progress)
-    original = Clip(A.skeleton, np.concatenate([A.rotations, np.repeat(A.rotations[-1:], n, 0), B.rotations]),
-                    np.concatenate([A.positions, np.repeat(A.positions[-1:], n, 0), B.positions]),
-                    fps=A.fps, keys=keys, name=name, source=A.source)
+    if rm is None:
+        original = joined
+    else:
+        # B as it is in the joined clip: moved to continue A (on the rig), or where it was
+        Bm = rm.from_lafan1(lb, like=B) if align else B
+        original = Clip(A.skeleton, np.concatenate([A.rotations, np.repeat(A.rotations[-1:], n, 0), Bm.rotations]),
+                        np.concatenate([A.positions, np.repeat(A.positions[-1:], n, 0), Bm.positions]),
+                        fps=A.fps, keys=keys, name=name, source=A.source)
     out = cli._back(filled, rm, original)
-    if rm is not None:       # B's frames were moved to continue A: carry the moved root back as well
-        moved = rm.from_lafan1(lb, like=B)
-        out.rotations[len(A) + n:] = moved.rotations
-        out.positions[len(A) + n:] = moved.positions
     import bpy
     act = adapter.new_action_like(action_a, name, obj)
     try:

@@ -145,7 +145,7 @@ def scenario_sample(out, glb):
     out["variation_world"] = worlds
 
 
-def scenario_transition(out, a_glb, b_glb, frames):
+def scenario_transition(out, a_glb, b_glb, frames, align=True):
     bpy = _bl_setup(30)
     obj = _bl_import_glb(bpy, a_glb)
     act_a = obj.animation_data.action
@@ -153,13 +153,14 @@ def scenario_transition(out, a_glb, b_glb, frames):
     other = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o != obj)
     act_b = other.animation_data.action
     bpy.context.view_layer.objects.active = obj
-    out["transition"] = _bl_run(bpy, "transition", action_a=act_a, action_b=act_b, frames=frames)
+    out["transition"] = _bl_run(bpy, "transition", action_a=act_a, action_b=act_b, frames=frames, align=align)
     act = obj.animation_data.action
     out["action"] = act.name
     n = int(round(max(k.co[0] for fc in __import__("bl_ext.user_default.usdinbetween_blender.adapter",
                                                            fromlist=["x"])._fcurves(act, obj)
                       for k in fc.keyframe_points))) + 1
     out["world"] = _bl_world(bpy, obj, range(n))
+    out["bones"] = [pb.name for pb in obj.pose.bones]
 
 
 def scenario_mixamo(out, bvh_keys):
@@ -253,14 +254,37 @@ def scenario_bad(out, glb, corrupt):
     res["constraint"] = _bl_run(bpy, "fill")
     res["constraint_unchanged"] = _bl_state(bpy) == state
     obj.pose.bones["calf_l"].constraints.remove(c)
-    # a rig that does not map: rename the legs' bones to nonsense
-    for i, b in enumerate(["thigh_l", "calf_l", "foot_l", "thigh_r", "calf_r", "foot_r"]):
-        obj.data.bones[b].name = f"bone{i:03d}"
+    # keys only on bones the rig map does not drive (neck_02 is absorbed by the UE5 map)
+    only = act.copy()
+    cb = adapter.channelbag(only, obj)
+    for fc in list(cb.fcurves):
+        if 'pose.bones["neck_02"]' not in fc.data_path:
+            cb.fcurves.remove(fc)
+    obj.animation_data.action = only
+    state = _bl_state(bpy)
+    res["unmapped_keys"] = _bl_run(bpy, "fill")
+    res["unmapped_keys_unchanged"] = _bl_state(bpy) == state
+    obj.animation_data.action = act
+    bpy.data.actions.remove(only)
+    # a rig that does not map: a chain of four bones
+    bpy.ops.object.armature_add(enter_editmode=True)
+    chain = bpy.context.active_object
+    eb = chain.data.edit_bones
+    prev = eb[0]
+    for i in range(3):
+        b = eb.new(f"link{i}")
+        b.head, b.tail, b.parent = prev.tail, (0, 0, prev.tail[2] + 1), prev
+        prev = b
+    bpy.ops.object.mode_set(mode="OBJECT")
+    for f, ang in ((0, 0.0), (10, 0.5)):
+        for pb in chain.pose.bones:
+            pb.rotation_quaternion = (1, ang, 0, 0)
+            pb.keyframe_insert("rotation_quaternion", frame=f)
     state = _bl_state(bpy)
     res["bad_rig"] = _bl_run(bpy, "fill")
     res["bad_rig_unchanged"] = _bl_state(bpy) == state
-    for i, b in enumerate(["thigh_l", "calf_l", "foot_l", "thigh_r", "calf_r", "foot_r"]):
-        obj.data.bones[f"bone{i:03d}"].name = b
+    bpy.data.objects.remove(chain)
+    bpy.context.view_layer.objects.active = obj
     # fewer than two keys: keep frame 0 only
     for fc in adapter._fcurves(act, obj):
         for kp in reversed(list(fc.keyframe_points)[1:]):
@@ -342,10 +366,10 @@ def _cli(*args):
     return r
 
 
-def _world_of(path, names=None):
+def _world_of(path, names=None, animation=None):
     from usdinbetween.interchange import formats
     from usdinbetween.interchange.kinematics import clip_fk
-    clip = formats.read_clip(str(path))
+    clip = formats.read_clip(str(path), **({"animation": animation} if animation else {}))
     _, gp = clip_fk(clip)
     if names is not None:
         gp = gp[:, [clip.skeleton.names.index(n) for n in names]]
@@ -359,7 +383,7 @@ def _height(gp):
 def test_fill_matches_the_command_line_and_keeps_the_keys(blender, tmp_path):
     glb = REPO / "samples" / "stage.glb"
     d = blender("sample", glb=str(glb))
-    assert d["fill"] == (["FINISHED"], [])
+    assert d["fill"] == [["FINISHED"], []]
     assert d["src_unchanged"] and d["new_action"].endswith(".inbetween")
     assert d["key_frames"] == list(range(10)) + [40, 70, 100, 130, 160, 190, 220]
     assert d["new_frames"] == list(range(221))              # every gap filled, every frame keyed
@@ -375,11 +399,11 @@ def test_fill_matches_the_command_line_and_keeps_the_keys(blender, tmp_path):
     # and the motion between keys is the model's, not the importer's slerp: the hips travel
     assert np.abs(gp[25, 1] - gp[10, 1]).max() > 5
     # replace mode: the same motion written into the action itself; undo restores it
-    assert d["fill_replace"] == (["FINISHED"], []) and d["replace_same_action"] and d["replace_changed"]
+    assert d["fill_replace"] == [["FINISHED"], []] and d["replace_same_action"] and d["replace_changed"]
     assert np.linalg.norm(np.array(d["replace_world"]) - gp[[25, 55]], axis=-1).max() < 1e-3 * h
     assert d["undo_restores"] and d["undo_frame"] == 5          # one undo step, the operator's
     # variations: two new actions, different from each other, matching the command line's seeds
-    assert d["variations"] == (["FINISHED"], []) and d["n_new_actions"] == 2
+    assert d["variations"] == [["FINISHED"], []] and d["n_new_actions"] == 2
     v = np.array(d["variation_world"])
     assert np.linalg.norm(v[0] - v[1], axis=-1).max() > 0.5   # cm: sigma 0.5 gives other motion
     out_v = tmp_path / "cli_var.glb"
@@ -390,31 +414,44 @@ def test_fill_matches_the_command_line_and_keeps_the_keys(blender, tmp_path):
 
 def test_transition_matches_the_command_line(blender, tmp_path):
     from usdinbetween.interchange import formats
-    clip = formats.read_clip(str(REPO / "samples" / "stage.glb"))
     full = tmp_path / "full.glb"
     _cli(REPO / "samples" / "stage.glb", "-o", full)          # every frame
     clip = formats.read_clip(str(full))
     a, b = tmp_path / "a.glb", tmp_path / "b.glb"
     formats.write_clip(clip.slice(0, 40).copy(keys=np.ones(40, bool)), a)
     formats.write_clip(clip.slice(130, 170).copy(keys=np.ones(40, bool)), b)
-    d = blender("transition", a_glb=str(a), b_glb=str(b), frames=20)
-    assert d["transition"] == (["FINISHED"], []), d["transition"]
-    t = tmp_path / "t.glb"
-    _cli("transition", a, b, "--frames", 20, "-o", t)
-    gp, tc = _world_of(t, None)
-    names = tc.skeleton.names
-    bl = np.array(d["world"])
-    assert bl.shape[0] == tc.num_frames == 100
-    h = _height(gp)
-    err = np.linalg.norm(bl - gp, axis=-1).max()
-    assert err < 1e-3 * h, err
-    del names
+    for align in (False, True):
+        d = blender("transition", a_glb=str(a), b_glb=str(b), frames=20, align=align)
+        assert d["transition"] == [["FINISHED"], []], d["transition"]
+        bl = np.array(d["world"])
+        gb, _ = _world_of(b, d["bones"])
+        hips = d["bones"].index("pelvis")
+        assert bl.shape[0] == 100
+        h = _height(gb)
+        if not align:      # B stays where it is: the command line with --no-align, to 1e-3 of body height
+            t = tmp_path / "t.glb"
+            _cli("transition", a, b, "--frames", 20, "--no-align", "-o", t)
+            gp, tc = _world_of(t, d["bones"], animation=formats.list_animations(t)[0][-1])   # the transition
+            assert tc.num_frames == 100
+            err = np.linalg.norm(bl - gp, axis=-1).max()
+            assert err < 1e-3 * h, err
+        else:              # B moved to continue A: its joints keep their motion relative to the hips
+            body = [i for i, n in enumerate(d["bones"]) if n != "root"]      # the UE root stays at the origin
+            rel_b = (gb - gb[:, hips:hips + 1])[:, body]
+            rel = (bl[60:] - bl[60:, hips:hips + 1])[:, body]
+            # a turn about the vertical moves the joints around the hips; their distances and heights
+            # stay (up to the round trip of B through LaFAN1 and back, as on the command line)
+            dd = np.abs(np.linalg.norm(rel, axis=-1) - np.linalg.norm(rel_b, axis=-1)).max()
+            dy = np.abs(rel[..., 1] - rel_b[..., 1]).max()
+            assert dd < 5e-3 * h and dy < 5e-3 * h, (dd, dy)
+            gap = np.linalg.norm(bl[60, hips] - bl[39, hips])      # hips travel over the 20 generated frames
+            assert 5 < gap < 200, gap
 
 
 def test_mixamo_armature_at_24_fps(blender):
     keys = list(range(0, 8)) + [32, 56, 80, 96]
     d = blender("mixamo", bvh_keys=keys)
-    assert d["fill"] == (["FINISHED"], []), d["fill"]
+    assert d["fill"] == [["FINISHED"], []], d["fill"]
     assert d["fps"] == 24 and d["thinned_frames"] == keys
     w = np.array(d["world"])
     truth = np.array(d["truth"])
@@ -444,7 +481,8 @@ def test_bad_input_is_one_clear_report_and_changes_nothing(blender, tmp_path):
     one("missing_model", "/nonexistent/model.onnx", "no such model file")
     one("corrupt_model", "corrupt.onnx", "not a readable onnx model")
     one("constraint", "calf_l", "constraints", "not baked")
-    one("bad_rig", "cannot map the rig", "LeftUpLeg")
+    one("bad_rig", "cannot map the rig")
+    one("unmapped_keys", "keys only bones the rig map does not drive", "neck_02")
     one("one_key", "1 keyed frame", "at least two keys")
-    for k in ("missing_model", "corrupt_model", "constraint", "bad_rig", "one_key"):
+    for k in ("missing_model", "corrupt_model", "constraint", "bad_rig", "unmapped_keys", "one_key"):
         assert d[k + "_unchanged"], k
