@@ -155,6 +155,12 @@ def check_same_motion(src_pos, src_index, dst_pos, dst_index, scale, tol_deg=2.0
     assert len(common) >= 14, sorted(common)
     worst = max(((float(angle_deg(a[k], b[k]).max()), k) for k in common))
     assert worst[0] < tol_deg, worst
+    # the pelvis: the direction from the right hip joint to the left one (the hips' own turn)
+    def across(p, i):
+        v = p[:, i["LeftUpLeg"]] - p[:, i["RightUpLeg"]]
+        return v / np.linalg.norm(v, axis=-1, keepdims=True)
+    pelvis = float(angle_deg(across(src_pos, src_index), across(dst_pos, dst_index)).max())
+    assert pelvis < tol_deg, ("pelvis", pelvis)
     mid_s = 0.5 * (src_pos[:, src_index["LeftUpLeg"]] + src_pos[:, src_index["RightUpLeg"]])
     mid_d = 0.5 * (dst_pos[:, dst_index["LeftUpLeg"]] + dst_pos[:, dst_index["RightUpLeg"]])
     assert np.abs((mid_s - mid_s[:1]) * scale - (mid_d - mid_d[:1])).max() < tol_cm
