@@ -41,12 +41,6 @@ def _json_edit(fn):
     return edit
 
 
-def _swap_ue5_arms(d):
-    j = d["joints"]
-    for part in ("Shoulder", "Arm", "ForeArm", "Hand"):
-        j["Left" + part], j["Right" + part] = j["Right" + part], j["Left" + part]
-
-
 def _negate_bandai_component(d):
     d["calibration_pose"]["UpperArm_L"][1] = -d["calibration_pose"]["UpperArm_L"][1]
 
@@ -64,8 +58,15 @@ class Breakage:
 
 B = Breakage
 BREAKAGES = [
-    B("ue5_arms_swapped", "UE5 preset: left and right arm chains swapped", "interchange/rigmap/presets/ue5.json",
-      edit=_json_edit(_swap_ue5_arms), tests=["tests/test_promises_rig.py"]),
+    # Since rig matching by structure, a preset's names are hints and the sides are decided
+    # in structure._sides: swapping the preset's arm names (the issue's breakage) no longer
+    # changes the map, so the side decision itself is broken here.
+    B("arms_sides_swapped", "UE5 preset: left and right arm chains swapped (the arms' side decision)",
+      "interchange/rigmap/structure.py", 'order["arms"] = arms if d > 0 else arms[::-1]',
+      'order["arms"] = arms if d < 0 else arms[::-1]', tests=["tests/test_promises_rig.py"]),
+    B("legs_sides_swapped", "legs' sides swapped (left = up x forward negated)", "interchange/rigmap/structure.py",
+      'first_left, conf, how = s > 0, 1.0, "feet point forward"', 'first_left, conf, how = s < 0, 1.0, "feet point forward"',
+      tests=["tests/test_promises_rig.py"]),
     B("reference_forward_negated", "rig reference frame: forward direction negated", "interchange/rigmap/reference.py",
       "    fwd = np.cross(left, up)\n", "    fwd = -np.cross(left, up)\n", tests=["tests/test_promises_rig.py"]),
     B("bandai_pose_component_negated", "Bandai preset: one component of a stored calibration pose negated",
