@@ -240,3 +240,37 @@ def check_not_input(out, *inputs) -> None:
             if _same(out, f):
                 raise InputError(f"{out}: output path is a file the input {i} reads ({f.name}); choose another "
                                  f"(inputs are never overwritten)")
+
+
+@contextlib.contextmanager
+def quiet_stderr():
+    """Send what libraries print on file descriptor 2 during the block (USD's C++
+    diagnostics from any thread, Boost.Python's messages) to a discarded temporary file,
+    so the command line's own one-line message is all that reaches the user. Python's
+    ``sys.stderr`` keeps the terminal when it is one (progress bars); otherwise it is
+    captured too."""
+    import sys
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):
+        yield
+        return
+    tty = False
+    with contextlib.suppress(Exception):
+        tty = sys.stderr.isatty()
+    old_py, py = sys.stderr, None
+    sink = tempfile.TemporaryFile()
+    try:
+        os.dup2(sink.fileno(), 2)
+        py = os.fdopen(os.dup(saved if tty else sink.fileno()), "w", buffering=1, errors="replace")
+        sys.stderr = py
+        yield
+    finally:
+        sys.stderr = old_py
+        if py is not None:
+            with contextlib.suppress(Exception):
+                py.close()
+        os.dup2(saved, 2)
+        os.close(saved)
+        sink.close()

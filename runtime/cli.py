@@ -458,7 +458,7 @@ def main(argv=None) -> int:
     fileio.cleanup_on_sigterm()
     caught: list = []
     try:
-        with warnings.catch_warnings(record=True) as caught, usd_quiet():
+        with warnings.catch_warnings(record=True) as caught, usd_quiet(), fileio.quiet_stderr():
             warnings.simplefilter("always")
             _check_options(a)
             rc = a.func(a)
