@@ -5,6 +5,10 @@
     print(report.text())
     alts = ib.variations(clip, k=4)          # four alternatives (sigma 0.5, seeds 0..3)
 
+Clips at any frame rate are filled: the model runs at 30 fps, each gap on a 30 fps grid
+laid between its two keys (:func:`interchange.resample.gap_plan`), and the result is
+resampled onto the clip's own frames; keys are copied bit for bit.
+
 A gap is a run of non-key frames between two keys (``clip.keys``). Gaps are filled in
 order; each uses up to ``context_frames`` (10) frames before it as context, frames
 generated for an earlier gap included, and the key after it as the target. Authored keys
