@@ -189,7 +189,12 @@ def auto_match(joint_names: list[str], parents) -> dict[str, int | None]:
 def map_from_json(data: dict, joint_names: list[str], source: str = "map") -> dict[str, int | None]:
     """A user JSON map: {"joints": {"Hips": "pelvis", ...}} (values: a name, a list of
     candidate names, or null). Every named joint must exist in the rig."""
-    joints = data.get("joints", data)
+    joints = data.get("joints", data) if isinstance(data, dict) else data
+    if not isinstance(joints, dict) or not all(v is None or isinstance(v, str) or
+                                               (isinstance(v, list) and all(isinstance(x, str) for x in v))
+                                               for v in joints.values()):
+        raise RigMapError(f"{source}: a rig map is a JSON object {{\"joints\": {{\"Hips\": \"<your hips>\", ...}}}} "
+                          f"(values: a joint name, a list of names, or null)")
     lafan = load_preset("lafan1")["joints"]
     unknown = [k for k in joints if k not in lafan]
     if unknown:
