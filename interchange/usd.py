@@ -137,6 +137,9 @@ def _open_stage(path: str):
         except Exception:  # noqa: BLE001 - a failed reload falls through to Open
             pass
     try:
+        root = Sdf.Layer.FindOrOpen(str(path))  # held: the stage reuses it
+        if root is not None:
+            _check_layer_size(root, path)
         stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll)
     except Tf.ErrorException as e:
         raise InputError(f"{path}: cannot open as USD: {_tf_message(e)}") from None
@@ -150,6 +153,22 @@ def _open_stage(path: str):
         raise InputError(f"{path}: composition error: {msgs}{more}; fix or restore the missing layers")
     _check_layer_timing(stage, path)
     return stage
+
+
+def _check_layer_size(layer, path: str) -> None:
+    """The prim hierarchy of the root layer within the depth and count limits, before USD
+    composes it (a 10,000-deep prim chain takes USD many seconds to compose)."""
+    _, Sdf, _, _, _, _, _ = _pxr()
+    deepest, count = 0, 0
+
+    def visit(p):
+        nonlocal deepest, count
+        if p.IsPrimPath():
+            count += 1
+            deepest = max(deepest, p.pathElementCount)
+    layer.Traverse(Sdf.Path.absoluteRootPath, visit)
+    limits.check_depth(path, deepest, "prim hierarchy")
+    limits.check_nodes(path, count, "prims")
 
 
 def _check_layer_timing(stage, path: str) -> None:
