@@ -287,8 +287,10 @@ def bvh_text(clip: Clip, channels: list[list[str]] | None = None, precision: int
         if p >= 0:
             children[p].append(j)
     fmt = f"{{:.{precision}f}}"
+    dfs: list[int] = []  # the order the hierarchy is written in: the motion columns follow it
 
     def emit(j: int, depth: int):
+        dfs.append(j)
         ind = "\t" * depth
         out.append(f"{ind}{'ROOT' if j == 0 else 'JOINT'} {skel.names[j]}")
         out.append(f"{ind}{{")
@@ -303,7 +305,8 @@ def bvh_text(clip: Clip, channels: list[list[str]] | None = None, precision: int
     emit(0, 0)
     T = clip.num_frames
     cols = []
-    for j, chans in enumerate(channels):
+    for j in dfs:
+        chans = channels[j]
         order = "".join(_ROT[c.lower()] for c in chans if c.lower() in _ROT)
         eul = quat.to_euler(clip.rotations[:, j], order, degrees=True) if order else None
         r = 0

@@ -39,9 +39,10 @@ def _leg_length(gpos: np.ndarray, m: dict) -> float:
     return float(np.mean(sides))
 
 
-def _absorb_plan(parents, mapped: np.ndarray):
+def _absorb_plan(parents, mapped: np.ndarray, follow=()):
     """For each unmapped joint: (ancestor, descendant, fraction) for slerping deltas, or
-    (ancestor, None, 0) to follow the ancestor, or None for joints above every mapped one."""
+    (ancestor, None, 0) to follow the ancestor (leaves, and the joints in ``follow``), or
+    None for joints above every mapped one."""
     parents = np.asarray(parents)
     J = len(parents)
     children = [[] for _ in range(J)]
@@ -65,7 +66,7 @@ def _absorb_plan(parents, mapped: np.ndarray):
                 found.append((c, d))
             else:
                 frontier += [(g, d + 1) for g in children[c]]
-        if len(found) == 1:
+        if len(found) == 1 and j not in follow:
             d, steps_down = found[0]
             plan[j] = (int(a), int(d), steps_up / (steps_up + steps_down))
         else:
@@ -73,12 +74,13 @@ def _absorb_plan(parents, mapped: np.ndarray):
     return plan
 
 
-def _transfer(deltas_known: dict[int, np.ndarray], ref: np.ndarray, parents, rest_local: np.ndarray, T: int) -> np.ndarray:
+def _transfer(deltas_known: dict[int, np.ndarray], ref: np.ndarray, parents, rest_local: np.ndarray, T: int,
+              follow=()) -> np.ndarray:
     """Global rotations (T, J, 4) on one rig from the deltas of its mapped joints."""
     J = len(parents)
     mapped = np.zeros(J, bool)
     mapped[list(deltas_known)] = True
-    plan = _absorb_plan(parents, mapped)
+    plan = _absorb_plan(parents, mapped, follow)
     deltas = np.empty((T, J, 4))
     for j, d in deltas_known.items():
         deltas[:, j] = d
@@ -184,7 +186,7 @@ class RigMap:
         try:
             st = match_structure(skeleton, poses, hints=pmap if pname else None)
         except StructureError as e:
-            if pname:
+            if pname and "Hips" not in e.doubt:  # not for two candidate skeletons
                 return pname, pmap, nm.load_preset(pname), None, [
                     f"structure: {e}; mapped by the names of preset {pname}"]
             raise RigMapError(f"{where}: cannot map the rig onto LaFAN1: {e}. Run `usdinbetween rigmap {where} -o map.json`, "
@@ -218,6 +220,20 @@ class RigMap:
         self.scale = _leg_length(tp, tmap) / _leg_length(sp, self.mapping)
         self._chains(pose, where)
 
+    def hip_helpers(self) -> set[int]:
+        """Unmapped rig joints between the hips and a thigh (CMU LHipJoint, Daz lButtock,
+        CC Pelvis): part of the pelvis, so they keep their reference rotation relative to
+        the hips (the hip joints stay rigid in the pelvis, as on LaFAN1) instead of taking
+        a share of the thigh's rotation."""
+        out, src, h = set(), self.source, self.mapping["Hips"]
+        for side in ("Left", "Right"):
+            j = self.mapping.get(side + "UpLeg")
+            j = src.parents[j] if j is not None else -1
+            while j >= 0 and j != h:
+                out.add(int(j))
+                j = src.parents[j]
+        return out
+
     def lafan1_parent(self, name: str) -> str | None:
         """The nearest LaFAN1 ancestor of ``name`` that the map drives."""
         tgt = self.target
@@ -248,7 +264,7 @@ class RigMap:
             a = m[pn]
             ls = self.scale * float(np.linalg.norm(P[j] - P[a]))
             lt = float(np.linalg.norm(TP[tm[n]] - TP[tm[pn]]))
-            self.bounds[n] = self.bounds[pn] + min(abs(ls - lt), 0.25 * lt)
+            self.bounds[n] = self.bounds[pn] + abs(ls - lt)  # bones of other lengths: positions differ by that much
             anc, k = set(), src.parents[j]
             while k >= 0:
                 anc.add(int(k))
@@ -316,7 +332,7 @@ class RigMap:
         Gt, Pt = fk(clip.rotations, clip.positions, self.target.parents)
         deltas = {sj: quat.mul_inv(Gt[:, self.target.index(n)], self.target_ref[self.target.index(n)])
                   for n, sj in self.mapping.items() if sj is not None}
-        G = _transfer(deltas, self.source_ref, src.parents, src.rest_rotations, T)
+        G = _transfer(deltas, self.source_ref, src.parents, src.rest_rotations, T, self.hip_helpers())
         local = quat.unroll(local_from_global_rotations(G, src.parents))
         pos = np.repeat(src.offsets[None], T, axis=0)
         if like is not None and like.skeleton.same_topology(src):

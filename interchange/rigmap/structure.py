@@ -473,8 +473,10 @@ def _describe_skipped(rig: _Rig, mapping: dict, hips: int) -> dict[int, str]:
         owner = inv[a]
         if below[j]:
             d = next(c for c in range(j + 1, J) if mapped[c] and j in rig.ancestors(c))
-            kind = "hip helper" if owner == "Hips" and inv[d].endswith("UpLeg") else "joint between mapped joints"
-            out[j] = f"{kind} ({owner} -> {inv[d]}): rotation interpolated"
+            if owner == "Hips" and inv[d].endswith("UpLeg"):
+                out[j] = f"hip helper (Hips -> {inv[d]}): part of the pelvis, follows Hips"
+            else:
+                out[j] = f"joint between mapped joints ({owner} -> {inv[d]}): rotation interpolated"
         elif owner.endswith("Hand"):
             out[j] = f"finger / hand leaf: follows {owner}"
         elif owner == "Head":
@@ -523,14 +525,12 @@ def match_structure(skeleton, poses=None, hints: dict | None = None) -> Structur
             failures.append(f"{label}: " + ("; ".join(f"{names[h]}: {whys[h]}" for h in top) if top else "no joint with two branches"))
             continue
         found.sort(key=lambda c: -c["score"])
-        best = found[0]
-        others = [c for c in found[1:] if best["h"] not in rig.ancestors(c["h"]) and c["h"] not in rig.ancestors(best["h"])
-                  and c["score"] > 0.5 * best["score"]]
-        if others:
-            raise StructureError(f"two candidate skeletons: hips {names[best['h']]!r} and {names[others[0]['h']]!r}; "
-                                 "map one with a JSON map (usdinbetween rigmap FILE -o map.json, then edit it)",
-                                 {"Hips": [names[best["h"]], names[others[0]["h"]]]})
-        return _assemble(rig, best, label, hint, hint_src)
+        for a in found:
+            for b in found:
+                if a["h"] < b["h"] and a["h"] not in rig.ancestors(b["h"]):
+                    raise StructureError(f"two candidate skeletons: hips {names[a['h']]!r} and {names[b['h']]!r}; "
+                                         "map one with a JSON map", {"Hips": [names[a["h"]], names[b["h"]]]})
+        return _assemble(rig, found[0], label, hint, hint_src)
     raise StructureError("no humanoid structure found (hips with two legs, a spine to a chest with two arms, and a head): "
                          + " | ".join(failures))
 
