@@ -280,7 +280,7 @@ def gltf_structural(rng: random.Random, data: bytes, glb: bool) -> tuple[bytes, 
 
 # --------------------------------------------------------------------- USD (text layers)
 
-def usda_structural(rng: random.Random, data: bytes) -> tuple[bytes, str]:
+def usda_structural(rng: random.Random, data: bytes, packed: bool = False) -> tuple[bytes, str]:
     text = data.decode("latin-1")
     op = rng.choice(("timecodes", "timecodes", "arc", "nonutf8", "deep", "keys", "joints", "tcps", "self", "values"))
     head_end = text.find(")")
@@ -308,7 +308,7 @@ def usda_structural(rng: random.Random, data: bytes) -> tuple[bytes, str]:
             i = rng.choice(quotes)
             text = text[:i] + rng.choice(NON_UTF8).decode("latin-1") + text[i:]
     elif op == "deep":
-        n = rng.choice((300, 2000, 10000))
+        n = rng.choice((300, 1000) if packed else (300, 2000, 10000))  # the worker's packing of a deeper one is slow
         chain = "".join(f'def Xform "x{k}" {{\n' for k in range(n)) + "}\n" * n
         text = text + "\n" + chain
     elif op == "keys":
@@ -356,7 +356,7 @@ def mutate(rng: random.Random, name: str, data: bytes, text_layer: bytes | None 
         if r < 0.45 or text_layer is None:
             out, what = byte_mutate(rng, data)
             return out, None, what
-        out, what = usda_structural(rng, text_layer) if r < 0.85 else token_mutate(rng, text_layer)
+        out, what = usda_structural(rng, text_layer, packed=True) if r < 0.85 else token_mutate(rng, text_layer)
         return out, ext, what
     if r < 0.2:
         out, what = byte_mutate(rng, data)

@@ -64,6 +64,23 @@ class StepError(UsdInbetweenError, RuntimeError):
     finished transition)."""
 
 
+def _own_errors(fn):
+    """Arguments numpy cannot take (strings, objects, ragged lists) raise InputError naming
+    the call, never numpy's own TypeError / ValueError."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kw):
+        try:
+            return fn(*args, **kw)
+        except UsdInbetweenError:
+            raise
+        except (TypeError, ValueError, IndexError) as e:
+            raise InputError(f"{fn.__name__}: an argument is not an array of numbers of the documented shape "
+                             f"({' '.join(str(e).split())[:120]})") from None
+    return wrapper
+
+
 @dataclass
 class Pose:
     """One frame in world space: local quaternions ``rot`` (22, 4) w-first, root position
@@ -355,6 +372,7 @@ class Stepper:
         rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         return sigma * rng.standard_normal((B, self.noise_dim))
 
+    @_own_errors
     def start(self, context_rot, context_root, target_rot, target_root, n_frames: int, sigma: float = 0.0,
               seed=None, context_contacts=None, noise=None) -> Handle:
         """Warm the LSTM up on the context and return the handle of an ``n_frames`` transition.
@@ -375,6 +393,7 @@ class Stepper:
         return self._start(context_rot[None], context_root[None], np.asarray(target_rot)[None],
                            np.asarray(target_root)[None], n_frames, sigma, seed, cc, z, batched=False)
 
+    @_own_errors
     def start_batch(self, context_rot, context_root, target_rot, target_root, n_frames, sigma: float = 0.0,
                     seed=None, context_contacts=None, noise=None) -> Handle:
         """B transitions at once: ``context_rot`` (B, P, 22, 4), ``context_root`` (B, P, 3),
@@ -526,6 +545,7 @@ class Stepper:
         return rot, root, con
 
     # ---------------------------------------------------------------- targets
+    @_own_errors
     def set_target(self, h: Handle, target_rot=None, target_root=None, n_frames=None, index=None) -> None:
         """Change the target key and/or the number of frames left, mid-transition.
 
