@@ -7,6 +7,8 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from .bvh import read_bvh, write_bvh
 from .clip import Clip
 from .errors import UsdInbetweenError
@@ -35,14 +37,34 @@ def to_rig(clip: Clip, rig: str | None, fps: float | None = None) -> tuple[Clip,
     return rm.to_lafan1(clip), rm
 
 
+def leading_rest_frame(clip: Clip, min_jump_deg: float = 10.0, factor: float = 4.0, near_rest_deg: float = 3.0) -> bool:
+    """True when frame 0 is a reference pose prepended to the capture (the cgspeed CMU
+    release starts every file with a T-pose; many DCC exports put the bind pose at frame 0):
+    frame 0 is within ``near_rest_deg`` (mean over joints) of the rig's rest pose, and the
+    jump from frame 0 to frame 1 is far larger than the clip's usual frame-to-frame change
+    (``factor`` times the median of the largest joint change per frame, and at least
+    ``min_jump_deg`` degrees)."""
+    if clip.num_frames < 4:
+        return False
+    from . import quat
+    r = clip.rotations
+    step = quat.angle(r[1:], r[:-1]).max(axis=-1)                 # (T-1,) largest joint change per frame
+    if step[0] < max(np.radians(min_jump_deg), factor * float(np.median(step[1:]))):
+        return False
+    return float(np.degrees(quat.angle(r[0], clip.skeleton.rest_rotations).mean())) < near_rest_deg
+
+
 @dataclass
 class DatasetSummary:
     files: int = 0
     frames: int = 0
     skipped: list[tuple[str, str]] = field(default_factory=list)
+    dropped_first: int = 0        # files whose leading reference-pose frame was dropped
 
     def text(self) -> str:
         s = f"converted {self.files} files, {self.frames} frames"
+        if self.dropped_first:
+            s += f" ({self.dropped_first} files started with a reference pose (T-pose) frame, dropped)"
         if self.skipped:
             s += f"; skipped {len(self.skipped)}:\n" + "\n".join(f"  {p}: {why}" for p, why in self.skipped)
         return s
@@ -66,24 +88,27 @@ def _members(src: Path):
 
 
 def _convert_one(args):
-    rel, (kind, where, _member), out_dir, rig, texts = args
+    rel, (kind, where, _member), out_dir, rig, texts, keep_first = args
     try:
         if kind == "file":
             clip = read_bvh(where)
         else:
             clip = read_bvh(f"{where}:{rel}", text=texts)
+        dropped = not keep_first and leading_rest_frame(clip)
+        if dropped:
+            clip = clip.copy(rotations=clip.rotations[1:], positions=clip.positions[1:], keys=clip.keys[1:])
         out, _ = to_rig(clip, rig)
         dst = Path(out_dir) / Path(rel).with_suffix(".bvh")
         dst.parent.mkdir(parents=True, exist_ok=True)
         write_bvh(out, dst)
-        return rel, out.num_frames, None
+        return rel, out.num_frames, None, dropped
     except UsdInbetweenError as e:
-        return rel, 0, str(e)
+        return rel, 0, str(e), False
     except Exception as e:  # a bad file must not stop a dataset run; it is reported
-        return rel, 0, f"{type(e).__name__}: {e}"
+        return rel, 0, f"{type(e).__name__}: {e}", False
 
 
-def _jobs(items, out_dir, rig):
+def _jobs(items, out_dir, rig, keep_first=False):
     open_tars: dict[str, tarfile.TarFile] = {}
     try:
         for rel, (kind, where, member) in items:
@@ -96,15 +121,17 @@ def _jobs(items, out_dir, rig):
                     open_tars.clear()
                     tf = open_tars[where] = tarfile.open(where)
                 text = tf.extractfile(tf.getmember(member)).read().decode("utf-8", "replace")
-            yield rel, (kind, where, member), str(out_dir), rig, text
+            yield rel, (kind, where, member), str(out_dir), rig, text, keep_first
     finally:
         for t in open_tars.values():
             t.close()
 
 
-def convert_dataset(src, out_dir, rig: str | None = "lafan1", workers: int | None = None, progress: bool | None = None) -> DatasetSummary:
+def convert_dataset(src, out_dir, rig: str | None = "lafan1", workers: int | None = None, progress: bool | None = None,
+                    keep_first: bool = False) -> DatasetSummary:
     """Convert every BVH under ``src`` (a folder, or .tar.xz archives in it) and write
-    ``out_dir/<same relative path>.bvh``, in parallel over the cores."""
+    ``out_dir/<same relative path>.bvh``, in parallel over the cores. A leading
+    reference-pose frame (:func:`leading_rest_frame`) is dropped unless ``keep_first``."""
     src, out_dir = Path(src), Path(out_dir)
     if not src.exists():
         raise UsdInbetweenError(f"{src}: no such file or folder")
@@ -115,11 +142,12 @@ def convert_dataset(src, out_dir, rig: str | None = "lafan1", workers: int | Non
     summary = DatasetSummary()
     workers = workers or os.cpu_count() or 1
     with Progress(len(items), "convert", enabled=progress) as bar, ProcessPoolExecutor(workers) as ex:
-        for rel, frames, err in ex.map(_convert_one, _jobs(items, out_dir, rig), chunksize=4):
+        for rel, frames, err, dropped in ex.map(_convert_one, _jobs(items, out_dir, rig, keep_first), chunksize=4):
             if err:
                 summary.skipped.append((rel, err))
             else:
                 summary.files += 1
                 summary.frames += frames
+                summary.dropped_first += dropped
             bar.update(1)
     return summary

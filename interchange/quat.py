@@ -118,6 +118,11 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sum(np.asarray(a) * np.asarray(b), axis=-1)
 
 
+def angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The angle (radians, in [0, pi]) of the rotation between ``a`` and ``b``; q and -q agree."""
+    return 2.0 * np.arccos(np.clip(np.abs(dot(a, b)), 0.0, 1.0))
+
+
 def slerp(a: np.ndarray, b: np.ndarray, t) -> np.ndarray:
     """Spherical interpolation along the shortest arc; ``t`` broadcasts (``t[..., None]``)."""
     a = normalize(a)

@@ -288,7 +288,8 @@ def cmd_convert(a) -> int:
 def cmd_convert_dataset(a) -> int:
     from usdinbetween.interchange.convert import convert_dataset
     t0 = time.time()
-    s = convert_dataset(a.src, a.out, rig=a.rig, workers=a.workers, progress=None if not a.progress else True)
+    s = convert_dataset(a.src, a.out, rig=a.rig, workers=a.workers, progress=None if not a.progress else True,
+                        keep_first=a.keep_first_frame)
     print(s.text())
     print(f"wrote {a.out} in {time.time() - t0:.1f} s")
     return 0 if s.files else 2
@@ -407,6 +408,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--rig", default="lafan1")
     d.add_argument("--workers", type=int, default=None)
     d.add_argument("--progress", action="store_true", help="show the progress bar even when not on a terminal")
+    d.add_argument("--keep-first-frame", action="store_true",
+                   help="keep a leading reference-pose (T-pose) frame; by default it is detected and dropped")
     d.set_defaults(func=cmd_convert_dataset)
     i = sub.add_parser("info", help="skeleton, detected rig map, keys and gaps")
     i.add_argument("file")
