@@ -24,7 +24,10 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
+from usdinbetween.interchange import quat
 from usdinbetween.interchange.errors import InputError
+from usdinbetween.interchange.features import foot_contacts
+from usdinbetween.interchange.kinematics import fk
 from usdinbetween.interchange.progress import Progress
 from usdinbetween.interchange.skeleton import lafan1
 
@@ -58,6 +61,8 @@ class TrainConfig:
     adversarial: bool = True
     mirror: bool = True
     sigma: float = 0.5                 # target noise std (sampled once per transition)
+    bf16: bool = False                 # bfloat16 autocast for the matrix products (AMX on recent x86 CPUs)
+    inplace_p: float = 0.0             # share of training windows with the horizontal root motion removed (not in the paper)
     ckpt_minutes: float = 3.0
     log_every: int = 50
     seed: int = 0
@@ -98,6 +103,23 @@ def mirror_batch(rot, root, contacts, swap):
     return rot, root, contacts
 
 
+def in_place(rot, root, offsets, parents):
+    """Windows with the horizontal root motion removed (root X/Z held at 0, the centre of a
+    canonical window), as game locomotion clips usually come; contacts are recomputed from
+    the in-place motion (a stance foot now slides back with the ground, as it does in the
+    clip). numpy, (N, W, ...) -> root (N, W, 3), contacts (N, W, 4)."""
+    root = np.array(root, dtype=np.float32, copy=True)
+    root[..., 0] = 0.0
+    root[..., 2] = 0.0
+    contacts = np.empty(root.shape[:-1] + (4,), np.float32)
+    for a in range(0, len(root), 1024):                  # bounded memory on large window sets
+        lpos = np.broadcast_to(np.asarray(offsets, np.float32), rot[a:a + 1024].shape[:-1] + (3,)).copy()
+        lpos[..., 0, :] = root[a:a + 1024]
+        _, gpos = fk(rot[a:a + 1024], lpos, parents)
+        contacts[a:a + 1024] = foot_contacts(gpos)
+    return root, contacts
+
+
 def hemisphere_rule(rot, last_ctx: int, target: int):
     """The model's quaternion-sign convention, shared with the runtime stepper: each joint
     has w >= 0 at the last context frame (windows are already continuous over time), and
@@ -113,8 +135,10 @@ def hemisphere_rule(rot, last_ctx: int, target: int):
     return rot
 
 
-def compute_stats(rot, root, contacts, max_offset: int = 30) -> dict:
-    """Mean / std of the generator's input and output features on training windows."""
+def compute_stats(rot, root, contacts, max_offset: int = 30, delta_interp: bool = False) -> dict:
+    """Mean / std of the generator's input and output features on training windows. With
+    ``delta_interp`` the output statistics are those of the correction to interpolation
+    (next frame minus the step from the current frame toward a target 1..max_offset ahead)."""
     N, W = rot.shape[:2]
     q = rot.reshape(N, W, NJ * 4)
     vel = np.concatenate([np.zeros_like(root[:, :1]), root[:, 1:] - root[:, :-1]], axis=1)
@@ -128,6 +152,15 @@ def compute_stats(rot, root, contacts, max_offset: int = 30) -> dict:
     off = np.concatenate([root[idx, t1] - root[idx, t0], q[idx, t1] - q[idx, t0]], axis=-1)
     tgt = q[idx, t1]
     out = np.concatenate([q[:, 1:] - q[:, :-1], root[:, 1:] - root[:, :-1]], axis=-1).reshape(-1, NJ * 4 + 3)
+    if delta_interp:
+        t0 = np.minimum(t0, W - 2)
+        t1 = np.maximum(t1, t0 + 1)
+        f = 1.0 / (t1 - t0)
+        cur, tq = rot[idx, t0].astype(np.float64), rot[idx, t1].astype(np.float64)
+        ref_q = quat.slerp(cur, tq, f[:, None])
+        ref_q *= np.where(quat.dot(ref_q, rot[idx, t0 + 1])[..., None] < 0, -1.0, 1.0)
+        ref_r = root[idx, t0] + (root[idx, t1] - root[idx, t0]) * f[:, None]
+        out = np.concatenate([(rot[idx, t0 + 1] - ref_q).reshape(n, NJ * 4), root[idx, t0 + 1] - ref_r], axis=-1)
 
     def ms(x, floor):
         return x.mean(0).astype(np.float32), np.maximum(x.std(0), floor).astype(np.float32)
@@ -230,6 +263,10 @@ class Trainer:
             raise InputError(f"{self.cfg.data}: no training windows")
         self.np_data = (rot, root, con)
         self.data = tuple(torch.from_numpy(x).to(self.device) for x in (rot, root, con))
+        self.inplace_data = None
+        if self.cfg.inplace_p > 0:
+            ip_root, ip_con = in_place(rot, root, self.skel.offsets, self.skel.parents)
+            self.inplace_data = tuple(torch.from_numpy(x).to(self.device) for x in (ip_root, ip_con))
         need = self.cfg.n_past + self.cfg.trans_max + 1
         if rot.shape[1] < need:
             raise InputError(f"{self.cfg.data}: training windows of {rot.shape[1]} frames cannot hold {self.cfg.n_past} "
@@ -241,7 +278,7 @@ class Trainer:
         mcfg = ModelConfig.from_dict(cfg.model)
         torch.manual_seed(cfg.seed)          # the same initial weights on every rank and every run
         if stats is None:
-            stats = compute_stats(*self.np_data, max_offset=cfg.trans_max)
+            stats = compute_stats(*self.np_data, max_offset=cfg.trans_max, delta_interp=mcfg.delta_interp)
         self.gen = Generator(mcfg, self.skel.offsets, self.skel.parents, stats).to(self.device)
         self.critics = Critics(129, (2, 10)).to(self.device)
         self.opt_g = torch.optim.Adam(self.gen.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), amsgrad=True)
@@ -281,6 +318,32 @@ class Trainer:
         self.rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
 
+    def init_weights(self, path) -> None:
+        """Start from another run's generator weights (a checkpoint, or an exported ONNX
+        model such as the shipped one), with a fresh optimiser. The input normalisation
+        comes with the weights (the encoders were trained on it); with ``delta_interp``
+        the output layer is zeroed and the output statistics are this run's, so training
+        starts from exact interpolation with the pretrained features."""
+        src_cfg = None
+        if str(path).endswith(".onnx"):
+            from .onnx_weights import generator_from_onnx
+            g, _ = generator_from_onnx(path)
+            sd = g.state_dict()
+            src_cfg = g.cfg
+        else:
+            ck = load_checkpoint(path)
+            sd = ck["generator"]
+            src_cfg = ModelConfig.from_dict(ck.get("model_config") or ck["config"]["model"])
+        if src_cfg.hidden != self.gen.cfg.hidden:
+            raise InputError(f"{path}: LSTM width {src_cfg.hidden}, this run's is {self.gen.cfg.hidden} (give --hidden {src_cfg.hidden})")
+        own_out = {k: self.gen.state_dict()[k].clone() for k in ("out_mean", "out_std")}
+        self.gen.load_state_dict(sd)
+        if self.gen.cfg.delta_interp and not src_cfg.delta_interp:
+            self.gen.zero_last_layer()
+            self.gen.set_stats(own_out)
+        self.log(f"initialised generator weights from {path} (fresh optimiser"
+                 + (", output layer zeroed: starts as interpolation)" if self.gen.cfg.delta_interp and not src_cfg.delta_interp else ")"))
+
     # ------------------------------------------------------------- one batch
     def current_lr(self) -> float:
         cfg = self.cfg
@@ -311,6 +374,11 @@ class Trainer:
         idx = torch.from_numpy(self.rng.integers(0, self.n_windows, cfg.batch)).to(self.device)
         sl = slice(start, start + span)
         r, p, c = rot[idx, sl], root[idx, sl], con[idx, sl]
+        if self.inplace_data is not None:
+            sel = torch.from_numpy(self.rng.random(cfg.batch) < cfg.inplace_p).to(self.device)
+            ip_root, ip_con = self.inplace_data
+            p = torch.where(sel[:, None, None], ip_root[idx, sl], p)
+            c = torch.where(sel[:, None, None], ip_con[idx, sl], c)
         if cfg.mirror and self.rng.random() < 0.5:
             r, p, c = mirror_batch(r, p, c, self.swap)
         return hemisphere_rule(r, n_past, n_past + L), p, c, n_past, L
@@ -322,7 +390,9 @@ class Trainer:
         if self.gen.cfg.use_noise and cfg.sigma > 0:
             noise = cfg.sigma * torch.randn(B, 2 * self.gen.cfg.emb, device=self.device)
         target_index = n_past + L
-        q, q_raw, rr, cc = self.gen_ddp(r, p, c, n_past, L, target_index, noise)
+        with self.autocast():
+            q, q_raw, rr, cc = self.gen_ddp(r, p, c, n_past, L, target_index, noise)
+        q, q_raw, rr, cc = q.float(), q_raw.float(), rr.float(), cc.float()
         gt_q, gt_r, gt_c = r[:, n_past:n_past + L], p[:, n_past:n_past + L], c[:, n_past:n_past + L]
         off = self.gen.offsets
         _, gpos = torch_fk(q, rr, off, self.gen.parents)
@@ -345,6 +415,11 @@ class Trainer:
             return terms, fake_seq, real_seq
         return terms, None, None
 
+    def autocast(self):
+        """bfloat16 autocast of the matrix products when ``bf16`` is set (the weights, the
+        losses, FK and every addition of a residual stay float32)."""
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16)
+
     def critic_inputs(self, seq):
         x = critic_features(seq)
         return x / self.crit_scale if self.crit_scale is not None else x
@@ -361,7 +436,9 @@ class Trainer:
         if cfg.adversarial:
             # the generator's adversarial term goes through the plain module: critic
             # gradients from this pass are discarded before the critic step
-            gen_adv = 0.5 * ((self.critics(self.critic_inputs(fake)) - 1.0) ** 2).mean(1).sum()
+            with self.autocast():
+                fake_scores = self.critics(self.critic_inputs(fake)).float()
+            gen_adv = 0.5 * ((fake_scores - 1.0) ** 2).mean(1).sum()
             total = total + cfg.w_adv * gen_adv * self.loss_scale.get("gen", 1.0)
             log["gen"] = float(gen_adv.detach())
         self.opt_g.zero_grad(set_to_none=True)
@@ -369,7 +446,8 @@ class Trainer:
         self.opt_g.step()
         if cfg.adversarial:
             B = fake.shape[0]
-            scores = self.crit_ddp(self.critic_inputs(torch.cat([real, fake.detach()], dim=0)))
+            with self.autocast():
+                scores = self.crit_ddp(self.critic_inputs(torch.cat([real, fake.detach()], dim=0))).float()
             disc = (0.5 * ((scores[:, :B] - 1.0) ** 2).mean(1) + 0.5 * (scores[:, B:] ** 2).mean(1)).sum()
             self.opt_d.zero_grad(set_to_none=True)
             disc.backward()
@@ -459,7 +537,7 @@ class Trainer:
 
 
 # schedule fields a resumed run may change when they are given on the command line
-RESUME_OVERRIDES = {"lr_decay_it", "lr_decay", "trans_max", "ckpt_minutes", "log_every"}
+RESUME_OVERRIDES = {"lr_decay_it", "lr_decay", "trans_max", "ckpt_minutes", "log_every", "threads", "bf16"}
 
 
 def parse_args(argv):
@@ -484,7 +562,36 @@ def parse_args(argv):
     ap.add_argument("--no-tta", action="store_true")
     ap.add_argument("--no-noise", action="store_true")
     ap.add_argument("--no-zscore", action="store_true")
+    ap.add_argument("--delta-interp", action="store_true",
+                    help="the generator predicts corrections to interpolation toward the target (not in the paper)")
     return ap.parse_args(argv)
+
+
+def _given_flags(argv) -> set[str]:
+    return {x.split("=")[0][2:].replace("-", "_") for x in (argv if argv is not None else sys.argv[1:]) if x.startswith("--")}
+
+
+def check_resume(cfg: "TrainConfig", a, given: set[str], where) -> None:
+    """Refuse a resume whose command line changes what the checkpoint was trained with
+    (anything but the budget and the schedule overrides): say which option, both values."""
+    model_flags = {"hidden": ("hidden", a.hidden), "no_tta": ("use_tta", not a.no_tta),
+                   "no_noise": ("use_noise", not a.no_noise), "no_zscore": ("zscore", not a.no_zscore),
+                   "delta_interp": ("delta_interp", a.delta_interp)}
+    changed = []
+    for name in sorted(given - RESUME_OVERRIDES - {"iterations", "minutes", "data", "cache", "run", "init"}):
+        if name in model_flags:
+            key, new = model_flags[name]
+            old = cfg.model.get(key)
+        elif hasattr(cfg, name):
+            old, new = getattr(cfg, name), getattr(a, name)
+        else:
+            continue
+        if old != new:
+            changed.append(f"--{name.replace('_', '-')} {new} (the run has {old})")
+    if changed:
+        raise InputError(f"{where}: cannot resume this run with changed options: {'; '.join(changed)}. "
+                         "Resume with the run's own options, or start a new run directory (--init CHECKPOINT_OR_ONNX "
+                         "starts from its weights)")
 
 
 def main(argv=None) -> int:
@@ -499,8 +606,8 @@ def main(argv=None) -> int:
         cfg.iterations, cfg.minutes, cfg.data, cfg.cache = a.iterations, a.minutes, a.data, a.cache or cfg.cache
         cfg.run = str(run)       # the directory resumed from, even if the run was moved or copied
         # a fine-tuning phase may change the schedule when resuming, if asked explicitly
-        given = {x.split("=")[0][2:].replace("-", "_") for x in (argv if argv is not None else sys.argv[1:])
-                 if x.startswith("--")}
+        given = _given_flags(argv)
+        check_resume(cfg, a, given, ck_path)
         for name in sorted(RESUME_OVERRIDES & given):
             if getattr(cfg, name) != getattr(a, name):
                 print(f"resuming with {name} = {getattr(a, name)} (was {getattr(cfg, name)})", file=sys.stderr)
@@ -509,10 +616,15 @@ def main(argv=None) -> int:
         ck = None
         cfg = TrainConfig(**{f.name: getattr(a, f.name) for f in fields(TrainConfig)
                              if f.name not in ("model", "betas") and hasattr(a, f.name)})
-        mc = ModelConfig(hidden=a.hidden, use_tta=not a.no_tta, use_noise=not a.no_noise, zscore=not a.no_zscore)
+        mc = ModelConfig(hidden=a.hidden, use_tta=not a.no_tta, use_noise=not a.no_noise, zscore=not a.no_zscore,
+                         delta_interp=a.delta_interp)
         cfg.model = mc.to_dict()
     tr = Trainer(cfg)
     tr.load_data()
+    if ck is not None and ck.get("n_windows") not in (None, tr.n_windows):
+        raise InputError(f"{ck_path}: the run was trained on {ck['n_windows']} windows, {cfg.data} now gives "
+                         f"{tr.n_windows} (the data or its split changed); an exact resume needs the same data. "
+                         "Start a new run directory with --init to continue from these weights")
     stats = None
     if ck is not None:
         stats = {k[len(""):]: v for k, v in ck["generator"].items() if k.endswith(("_mean", "_std"))}
@@ -521,9 +633,7 @@ def main(argv=None) -> int:
         tr.restore(ck)
         tr.log(f"resumed {ck_path} at iteration {tr.it}")
     elif a.init:
-        init = load_checkpoint(a.init)
-        tr.restore(init, weights_only=True)
-        tr.log(f"initialised generator weights from {a.init} (fresh optimiser)")
+        tr.init_weights(a.init)
     if tr.rank == 0:
         (run / "config.json").write_text(json.dumps({**asdict(cfg), "git": git_revision()}, indent=2))
     try:

@@ -12,6 +12,11 @@ Conventions (documented deviations and choices, see method.md §10):
   the last generated frame's input has 2), clamped to ``tta_clamp`` = T_max - 5 = 25.
 - z_target is drawn once per transition by the caller (``noise`` = sigma * N(0, I)),
   scaled inside the graph by lambda(tta): 1 for tta >= 30, (tta-5)/25 in [5, 30), 0 below 5.
+- ``delta_interp`` (a documented deviation, method.md §11-§12; Oreshkin et al. 2022, adapted
+  to a causal step): the decoder's quaternion and root outputs are a correction to the
+  interpolation from the current frame toward the target (root lerp, per-joint slerp with
+  fraction 1 / tta), recomputed at every step, instead of to the current frame. The last
+  decoder layer starts at zero, so an untrained or unsure network interpolates.
 """
 from __future__ import annotations
 
@@ -41,6 +46,7 @@ class ModelConfig:
     use_tta: bool = True            # ablation: time-to-arrival embedding
     use_noise: bool = True          # ablation: scheduled target noise
     zscore: bool = True             # z-scored inputs and outputs (statistics from the training set)
+    delta_interp: bool = False      # outputs are corrections to interpolation toward the target
 
     def to_dict(self):
         d = asdict(self)
@@ -106,6 +112,30 @@ def quat_rotate(q, v):
     return v + w * t + torch.cross(u, t, dim=-1)
 
 
+def quat_slerp(a, b, t, lerp_above: float = 0.9995):
+    """Shortest-arc slerp of unit quaternions (..., 4) with fraction ``t`` (..., 1); a
+    normalised lerp where the two are nearly equal. Finite gradients everywhere."""
+    d = (a * b).sum(-1, keepdim=True)
+    b = torch.where(d < 0, -b, b)
+    d = d.abs()
+    theta = torch.acos(d.clamp(max=lerp_above))
+    s = torch.sin(theta)
+    wa = torch.sin((1.0 - t) * theta) / s
+    wb = torch.sin(t * theta) / s
+    near = d > lerp_above
+    wa = torch.where(near, 1.0 - t, wa)
+    wb = torch.where(near, t, wb)
+    out = wa * a + wb * b
+    return out / torch.linalg.norm(out, dim=-1, keepdim=True).clamp_min(1e-8)
+
+
+def interp_step(rot, root, target_rot, target_root, tta):
+    """The next frame of the interpolation from the current frame (rot (B,J,4), root (B,3))
+    to the target ``tta`` frames ahead: fraction 1 / tta (the target itself when tta <= 1)."""
+    f = 1.0 / tta.clamp_min(1.0)
+    return quat_slerp(rot, target_rot, f.view(-1, 1, 1)), root + (target_root - root) * f.view(-1, 1)
+
+
 def torch_fk(rot, root, offsets, parents):
     """Global quaternions and positions (..., J, 4/3) from local quats and root position."""
     grot = [rot[..., 0, :]]
@@ -129,12 +159,21 @@ class Generator(nn.Module):
         self.enc_target = mlp([TARGET_DIM, cfg.enc_hidden, E])
         self.lstm = nn.LSTMCell(3 * E, cfg.hidden)
         self.decoder = mlp([cfg.hidden, *cfg.dec_hidden, OUT_DIM], final_act=False)
+        if cfg.delta_interp:
+            self.zero_last_layer()
         # normalisation (identity until set_stats); buffers travel with checkpoints and ONNX
         for name, dim in (("state", STATE_DIM), ("offset", OFFSET_DIM), ("target", TARGET_DIM), ("out", OUT_DIM - 4)):
             self.register_buffer(f"{name}_mean", torch.zeros(dim))
             self.register_buffer(f"{name}_std", torch.ones(dim))
         if stats is not None:
             self.set_stats(stats)
+
+    def zero_last_layer(self) -> None:
+        """Zero the decoder's output layer: with ``delta_interp`` the step is then exactly
+        the interpolation (and contact probabilities 0.5)."""
+        with torch.no_grad():
+            self.decoder[-1].weight.zero_()
+            self.decoder[-1].bias.zero_()
 
     def set_stats(self, stats: dict) -> None:
         for k, v in stats.items():
@@ -179,10 +218,13 @@ class Generator(nn.Module):
         if self.cfg.zscore:
             d = d * self.out_std + self.out_mean
         B = rot.shape[0]
-        q_raw = rot.reshape(B, NJ * 4) + d[:, :NJ * 4]
+        base_rot, base_root = rot, root
+        if self.cfg.delta_interp:
+            base_rot, base_root = interp_step(rot, root, target_rot, target_root, tta)
+        q_raw = base_rot.reshape(B, NJ * 4) + d[:, :NJ * 4]
         q_raw = q_raw.reshape(B, NJ, 4)
         q = q_raw / torch.linalg.norm(q_raw, dim=-1, keepdim=True).clamp_min(1e-8)
-        r = root + d[:, NJ * 4:]
+        r = base_root + d[:, NJ * 4:]
         ct = torch.sigmoid(out[:, NJ * 4 + 3:])
         return q, r, ct, h, c, q_raw
 

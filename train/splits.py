@@ -7,10 +7,17 @@
   never underscores); the test set is every dataset-2 file with style ``youthful`` and every
   dataset-1 file with style ``normal``, the training set is every other file.
 
+- ``"cmu"``: the CMU split of ``shared/data/cmu/README.md``. Files are named ``SS_TT.bvh``
+  (subject, take); the test set (``cmu-test``) is subjects 6, 9, 12 and 14, the training set
+  (``cmu-train``) subjects 1, 2, 3, 5, 7, 8, 10, 11 and 13.
+- ``"bandai+cmu"``: both data sets in one folder tree; each file follows the rule whose naming
+  it matches (Bandai train + ``cmu-train`` for training; the test part holds both test sets).
+
 Files whose names do not follow the split's naming are left out of both parts (and counted).
 """
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 
@@ -44,7 +51,28 @@ def _bandai_part(stem: str) -> str | None:
     return "train"
 
 
-SPLITS = {"lafan1": _lafan1_part, "bandai": _bandai_part}
+_CMU = re.compile(r"^(?P<subject>\d{2,3})_(?P<take>\d{2,3})$")
+CMU_TEST_SUBJECTS = (6, 9, 12, 14)
+CMU_TRAIN_SUBJECTS = (1, 2, 3, 5, 7, 8, 10, 11, 13)
+
+
+def _cmu_part(stem: str) -> str | None:
+    m = _CMU.match(stem)
+    if not m:
+        return None
+    s = int(m.group("subject"))
+    if s in CMU_TEST_SUBJECTS:
+        return "test"
+    if s in CMU_TRAIN_SUBJECTS:
+        return "train"
+    return None
+
+
+def _bandai_cmu_part(stem: str) -> str | None:
+    return _bandai_part(stem) or _cmu_part(stem)
+
+
+SPLITS = {"lafan1": _lafan1_part, "bandai": _bandai_part, "cmu": _cmu_part, "bandai+cmu": _bandai_cmu_part}
 
 # Window length and stride of each part (official LaFAN1 extraction).
 WINDOWS = {"train": (50, 20), "test": (65, 40)}
@@ -73,7 +101,15 @@ def find_bvh(data_dir) -> list[Path]:
         raise InputError(f"{root}: no such folder")
     if not root.is_dir():
         raise InputError(f"{root}: not a folder (give the folder that holds the BVH files)")
-    files = sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() == ".bvh")
+    files, seen = [], set()
+    for d, subdirs, names in os.walk(root, followlinks=True):   # symlinked data sets count too
+        real = os.path.realpath(d)
+        if real in seen:                                        # a link cycle: do not walk it twice
+            subdirs[:] = []
+            continue
+        seen.add(real)
+        files += [Path(d) / n for n in names if n.lower().endswith(".bvh") and (Path(d) / n).is_file()]
+    files.sort()
     if not files:
         raise InputError(f"{root}: no .bvh files in this folder or its subfolders")
     return files
@@ -89,7 +125,9 @@ def split_files(data_dir, split: str, part: str) -> list[Path]:
     if not chosen:
         unknown = sum(classify(f, split) is None for f in files)
         hint = {"lafan1": "<theme><take>_subjectN.bvh, subjects 1-4 train, 5 test",
-                "bandai": "dataset-N_<content>_<style>_<id>.bvh; test = dataset-2 'youthful' and dataset-1 'normal'"}[split]
+                "bandai": "dataset-N_<content>_<style>_<id>.bvh; test = dataset-2 'youthful' and dataset-1 'normal'",
+                "cmu": "SS_TT.bvh (subject_take); test = subjects 6, 9, 12, 14; train = 1, 2, 3, 5, 7, 8, 10, 11, 13",
+                "bandai+cmu": "the Bandai or the CMU naming"}[split]
         raise InputError(
             f"{data_dir}: split {split!r} selects no {part} file among {len(files)} BVH files "
             f"({unknown} do not follow its naming: {hint})")

@@ -12,30 +12,7 @@ from usdinbetween.interchange.errors import InputError, ModelError
 from usdinbetween.runtime.bench import synthetic_motion
 from usdinbetween.runtime.stepper import Stepper
 
-from .model import Generator, ModelConfig
-
-
-def _lstm_node_weights(m, inits) -> tuple:
-    """The LSTMCell parameters (``gen.lstm.*``, torch gate order i, f, g, o) from the
-    exported graph's ONNX LSTM node (W, R, B in gate order i, o, f, c), and whether the
-    node is an int8 ``DynamicQuantizeLSTM`` (its weights dequantised here; W and R are
-    stored transposed, (input, 4H), with per-tensor or per-gate scales)."""
-    node = next((n for n in m.graph.node if n.op_type in ("LSTM", "DynamicQuantizeLSTM")), None)
-    if node is None:
-        return {}, False
-    quantized = node.op_type == "DynamicQuantizeLSTM"
-    W, R = inits[node.input[1]][0], inits[node.input[2]][0]
-    if quantized:
-        def deq(q, scale, zp):
-            return ((q.astype(np.float32) - inits[zp][0].astype(np.float32)) * inits[scale][0]).T
-        W, R = deq(W, node.input[8], node.input[9]), deq(R, node.input[10], node.input[11])
-    H = R.shape[1]
-    order = np.concatenate([np.arange(0, H), np.arange(2 * H, 3 * H), np.arange(3 * H, 4 * H), np.arange(H, 2 * H)])
-    out = {"gen.lstm.weight_ih": W[order], "gen.lstm.weight_hh": R[order]}
-    if len(node.input) > 3 and node.input[3]:
-        B = inits[node.input[3]][0]
-        out["gen.lstm.bias_ih"], out["gen.lstm.bias_hh"] = B[:4 * H][order], B[4 * H:][order]
-    return out, quantized
+from .model import Generator
 
 
 def quantize_lstm_cell(gen: Generator) -> Generator:
@@ -61,32 +38,11 @@ def torch_generator(st: Stepper, checkpoint=None):
             gen = quantize_lstm_cell(gen)
             source += ", LSTMCell dynamically quantised to int8 as in the ONNX model"
     else:
+        from .onnx_weights import generator_from_onnx
         try:
-            import onnx
-            from onnx import numpy_helper
-        except ImportError:
-            raise ModelError("rebuilding the PyTorch model from ONNX needs the onnx package; "
-                             "pass --checkpoint instead") from None
-        m = onnx.load(str(st.path))
-        inits = {i.name: numpy_helper.to_array(i) for i in m.graph.initializer}
-        lstm, quantized = _lstm_node_weights(m, inits)
-        inits.update(lstm)
-        cfg = ModelConfig.from_dict(st.meta["model_config"])
-        gen = Generator(cfg, st.skeleton.offsets, st.skeleton.parents)
-        sd = gen.state_dict()
-        new = {}
-        for k, v in sd.items():
-            if k == "offsets":
-                new[k] = v
-                continue
-            a = inits.get("gen." + k)
-            if a is None and ("gen." + k + "_Transposed") in inits:   # onnxruntime's quantiser transposes Gemm B
-                a = inits["gen." + k + "_Transposed"].T
-            if a is None or tuple(a.shape) != tuple(v.shape):
-                raise ModelError(f"{st.path}: cannot map ONNX initializers onto the PyTorch generator "
-                                 f"('gen.{k}' missing or reshaped); pass --checkpoint for the torch row")
-            new[k] = torch.from_numpy(np.array(a, dtype=np.float32))
-        gen.load_state_dict(new)
+            gen, quantized = generator_from_onnx(st.path)
+        except ModelError as e:
+            raise ModelError(f"{e}; pass --checkpoint for the torch row") from None
         gen.eval()
         source = "rebuilt from the ONNX initializers"
         if quantized:
