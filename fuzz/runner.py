@@ -10,7 +10,9 @@ reset per case) and checks the outcome.
 Outcome classes (the first that applies):
 
 - ``traceback``: main raised (any exception other than the project's one-line exits);
-- ``hang``: the case ran past the time limit (the worker is killed);
+- ``hang``: the case used more than the time limit of CPU (10 s), or ran past the wall-clock
+  watchdog (60 s: the machine may be shared, so the limit is on CPU time; the worker is then
+  killed);
 - ``crash``: the worker died (a C++ abort, a segfault, the kernel's OOM killer);
 - ``memory``: MemoryError under the address-space cap, or a peak above the memory limit;
 - ``bad-exit``: an exit status other than 0 or 2;
@@ -163,8 +165,10 @@ def _keys_kept(inp: Path, out: Path, argv: list) -> str | None:
     return None
 
 
-def run_case(case: dict, outside: Path | None, mem_limit_mb: float) -> dict:
-    """Run one case in this process; returns the outcome record."""
+def run_case(case: dict, outside: Path | None, mem_limit_mb: float, cpu_limit: float = 10.0, ready=None) -> dict:
+    """Run one case in this process; returns the outcome record. ``ready()`` is called
+    once the case's files are written (packing a mutated layer into .usdc / .usdz is the
+    harness's work: the case's clock starts after it)."""
     from usdinbetween.runtime import cli
     folder = Path(case["dir"])
     shutil.rmtree(folder, ignore_errors=True)
@@ -178,6 +182,8 @@ def run_case(case: dict, outside: Path | None, mem_limit_mb: float) -> dict:
         files[main] = packed
     for name, data in files.items():
         (folder / name).write_bytes(data)
+    if ready is not None:
+        ready()
     before = _snapshot(folder)
     outside_sha = _sha(outside) if outside and outside.is_file() else None
     argv = [a.replace("{dir}", str(folder)) for a in case["argv"]]
@@ -186,7 +192,7 @@ def run_case(case: dict, outside: Path | None, mem_limit_mb: float) -> dict:
     size = sum(len(v) for v in files.values())
     rec = {"id": case["id"], "family": case["family"], "what": case["what"], "argv": case["argv"], "size": size}
     _reset_hwm()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     exc = None
     with _Capture() as cap:
         try:
@@ -198,6 +204,7 @@ def run_case(case: dict, outside: Path | None, mem_limit_mb: float) -> dict:
         except BaseException:  # noqa: BLE001 - the harness records every escape
             rc, exc = None, traceback.format_exc()
     rec["seconds"] = round(time.perf_counter() - t0, 3)
+    rec["cpu_seconds"] = round(time.process_time() - c0, 3)
     rec["peak_mb"] = round(_hwm_kb() / 1024, 1)
     rec["rc"] = rc
     lines = [ln for ln in cap.stderr.splitlines() if ln.strip()]
@@ -210,6 +217,8 @@ def run_case(case: dict, outside: Path | None, mem_limit_mb: float) -> dict:
         outcome, detail = "traceback", exc[-3000:]
     elif rec["peak_mb"] > mem_limit_mb:
         outcome = "memory"
+    elif rec["cpu_seconds"] > cpu_limit:
+        outcome, detail = "hang", f"{rec['cpu_seconds']} s of CPU"
     elif rc not in (0, 2):
         outcome, detail = "bad-exit", f"rc {rc}"
     changed = [n for n, h in before.items() if after.get(n) != h]
@@ -265,7 +274,8 @@ def worker_main(conn, mem_cap_mb: float, mem_limit_mb: float) -> None:
             conn.send(make_seeds(msg["seeds"]))
             continue
         outside = Path(msg["outside"]) if msg.get("outside") else None
-        conn.send(run_case(msg, outside, mem_limit_mb))
+        conn.send(run_case(msg, outside, mem_limit_mb, msg.get("cpu_limit", 10.0),
+                           ready=lambda: conn.send({"started": True})))
 
 
 # --------------------------------------------------------------------- parent side
@@ -290,6 +300,10 @@ class Worker:
         """(reply, None) or (None, 'hang' | 'crash')."""
         try:
             self.conn.send(msg)
+            if "seeds" not in msg:  # the case's files are written first (no clock: harness work)
+                if not self.conn.poll(600):
+                    raise RuntimeError("the fuzz worker did not write a case's files in 600 s")
+                self.conn.recv()
             if self.conn.poll(timeout):
                 return self.conn.recv(), None
             why = "hang"
@@ -363,7 +377,8 @@ def make_case(rng: random.Random, family: str, seeds: dict, seed_dir: Path, work
 
 def campaign(n_per_family: int | None = None, minutes: float | None = None, seed: int = 0,
              families=("bvh", "gltf", "usd"), case_timeout: float = 10.0, mem_cap_mb: float = 3072,
-             mem_limit_mb: float = 2048, work: Path | None = None, progress=None, keep_failures: Path | None = None):
+             mem_limit_mb: float = 2048, work: Path | None = None, progress=None, keep_failures: Path | None = None,
+             wall_timeout: float = 60.0):
     """Run the campaign; returns (counts {family: {outcome: n}}, records of bad cases,
     stats {family: {"cases", "max_seconds", "max_peak_mb", "max_size"}})."""
     work = Path(work or tempfile.mkdtemp(prefix="usdinbetween-fuzz-"))
@@ -371,7 +386,8 @@ def campaign(n_per_family: int | None = None, minutes: float | None = None, seed
     seed_dir = work / "seeds"
     w = Worker(mem_cap_mb, mem_limit_mb)
     counts = {f: {k: 0 for k in GOOD + BAD} for f in families}
-    stats = {f: {"cases": 0, "max_seconds": 0.0, "max_peak_mb": 0.0, "max_size": 0} for f in families}
+    stats = {f: {"cases": 0, "max_seconds": 0.0, "max_cpu_seconds": 0.0, "max_peak_mb": 0.0, "max_size": 0}
+             for f in families}
     bad = []
     try:
         seeds, why = w.call({"seeds": str(seed_dir)}, 300)
@@ -388,16 +404,18 @@ def campaign(n_per_family: int | None = None, minutes: float | None = None, seed
                 break
             rng = random.Random(f"{seed}:{i}")
             case = make_case(rng, fam, seeds, seed_dir, work, i)
-            rec, fail = w.call(case, case_timeout)
+            case["cpu_limit"] = case_timeout
+            rec, fail = w.call(case, wall_timeout)
             if rec is None:
                 rec = {"id": i, "family": fam, "what": case["what"], "argv": case["argv"], "outcome": fail,
-                       "seconds": case_timeout, "peak_mb": None, "detail": fail,
+                       "seconds": wall_timeout, "peak_mb": None, "detail": fail,
                        "files": {k: v.hex() for k, v in case["files"].items() if len(v) < 300_000}}
                 shutil.rmtree(case["dir"], ignore_errors=True)
             counts[fam][rec["outcome"]] += 1
             st = stats[fam]
             st["cases"] += 1
             st["max_seconds"] = max(st["max_seconds"], rec.get("seconds") or 0.0)
+            st["max_cpu_seconds"] = max(st["max_cpu_seconds"], rec.get("cpu_seconds") or 0.0)
             st["max_peak_mb"] = max(st["max_peak_mb"], rec.get("peak_mb") or 0.0)
             st["max_size"] = max(st["max_size"], rec.get("size") or 0)
             if rec["outcome"] in BAD:
