@@ -63,7 +63,7 @@ def test_bench_writes_table_json_and_plot(bandai_dir, tmp_path, capsys):
     res = json.loads(out.read_text())
     assert set(res) == {"zerov", "interp", "meta"}
     for m in ("zerov", "interp"):
-        assert set(res[m]) == {"l2q", "l2p", "npss"}
+        assert {"l2q", "l2p", "npss"} <= set(res[m])
         for k in res[m].values():
             assert set(k) == {"5", "15", "30", "45"} and all(np.isfinite(list(k.values())))
     n_test = len(data.window_starts(220, 65, 40)) + len(data.window_starts(260, 65, 40))

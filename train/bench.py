@@ -40,6 +40,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="context frames given to the generator: the last N of the 10 (default 10)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--threads", type=int, default=0, help="onnxruntime threads for the model (0: its default)")
+    p.add_argument("--stats-split", default=None,
+                   help="take the L2P statistics from this split's training part (default: --split; needed for --split folder)")
+    p.add_argument("--stats-data", default=None, help="folder of that training split (default: --data)")
+    p.add_argument("--in-place", action="store_true",
+                   help="remove the horizontal root motion from every test window (game clips in place)")
     return p
 
 
@@ -109,20 +114,39 @@ def _out_path(p) -> Path:
     return p
 
 
+def in_place_windows(w):
+    """Test windows with the horizontal root motion removed from the whole window."""
+    root = np.array(w.root, copy=True)
+    root[..., 0] = 0.0
+    root[..., 2] = 0.0
+    out = w.subset(np.arange(len(w)))
+    out.root = root
+    return out
+
+
 def run(data_dir, split, out, model=None, plot=None, cache=None, past=metrics.N_PAST,
-        progress=True, log=print, threads: int = 0) -> dict:
+        progress=True, log=print, threads: int = 0, stats_split=None, stats_data=None, in_place: bool = False) -> dict:
     if not (1 <= past <= metrics.N_PAST):
         raise InputError(f"--past must be between 1 and {metrics.N_PAST} (got {past})")
+    data._splits.check_split(split)
+    stats_split = stats_split or split
+    stats_data = stats_data or data_dir
+    data._splits.check_split(stats_split)
+    if stats_split == "folder":
+        raise InputError(f"{data_dir}: --split folder has no training part; give --stats-split (bandai, cmu, ...) "
+                         "and --stats-data for the L2P statistics")
     generators = dict(baselines.BASELINES)
     if model:
         generators["model"] = load_model_generator(model, threads)
     t0 = time.perf_counter()
     test = data.load_windows(data_dir, split, "test", cache_dir=cache, progress=progress)
-    x_mean, x_std, offsets = data.train_stats(data_dir, split, cache_dir=cache, progress=progress)
+    if in_place:
+        test = in_place_windows(test)
+    x_mean, x_std, offsets = data.train_stats(stats_data, stats_split, cache_dir=cache, progress=progress)
     if np.any(x_std <= 0):
         raise InputError(f"{data_dir}: the training windows have a coordinate with zero spread; "
                          "cannot z-score positions for L2P")
-    msg = f"{split} test set: {len(test)} windows of {test.window} frames from {test.n_files} files"
+    msg = f"{split} test set{' (in place)' if in_place else ''}: {len(test)} windows of {test.window} frames from {test.n_files} files"
     if test.skipped:
         msg += f"; {len(test.skipped)} clips shorter than {test.window + 1} frames skipped"
     log(msg + f" (loaded in {time.perf_counter() - t0:.1f} s)")
@@ -138,9 +162,17 @@ def run(data_dir, split, out, model=None, plot=None, cache=None, past=metrics.N_
         log(f"  {baselines.LABELS.get(name, name)}: {time.perf_counter() - t:.1f} s")
     log("")
     log(format_table(results))
+    if "model" in results:
+        for key, label, _ in METRICS:
+            r = [results["model"][key][str(n)] / max(results["interp"][key][str(n)], 1e-12) for n in metrics.LENGTHS]
+            log(f"{label} ratio model / interpolation: " + " / ".join(f"{x:.2f}" for x in r))
+        fs = [results["model"]["foot_speed"][str(n)] / max(results["model"]["foot_speed_gt"][str(n)], 1e-12)
+              for n in metrics.LENGTHS]
+        log("feet speed relative to the root, model / ground truth: " + " / ".join(f"{x:.2f}" for x in fs))
     results["meta"] = {
         "windows": len(test), "window": test.window, "stride": test.stride, "files": test.n_files,
         "skipped_short": len(test.skipped), "data": str(data_dir), "split": split, "past": past,
+        "stats_split": stats_split, "stats_data": str(stats_data), "in_place": in_place,
         "lengths": list(metrics.LENGTHS), "model": str(model) if model else None,
         "machine": machine(), "feature_layout_version": data.FEATURE_LAYOUT_VERSION,
         f"curves_{PLOT_LENGTH}": curves,
@@ -159,7 +191,8 @@ def run(data_dir, split, out, model=None, plot=None, cache=None, past=metrics.N_
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     run(args.data, args.split, args.out, model=args.model, plot=args.plot, cache=args.cache,
-        past=args.past, progress=not args.no_progress, threads=args.threads)
+        past=args.past, progress=not args.no_progress, threads=args.threads, stats_split=args.stats_split,
+        stats_data=args.stats_data, in_place=args.in_place)
     return 0
 
 

@@ -31,6 +31,7 @@ from usdinbetween.interchange.kinematics import fk
 from usdinbetween.interchange.progress import Progress
 from usdinbetween.interchange.skeleton import lafan1
 
+from .splits import SPLITS
 from .model import (FEATURE_LAYOUT_VERSION, NJ, Critics, Generator, ModelConfig, critic_features,
                     param_count, torch_fk)
 
@@ -64,6 +65,7 @@ class TrainConfig:
     bf16: bool = False                 # bfloat16 autocast for the matrix products (AMX on recent x86 CPUs)
     inplace_p: float = 0.0             # share of training windows with the horizontal root motion removed (not in the paper)
     ckpt_minutes: float = 3.0
+    keep_at: str = ""                  # comma-separated iterations whose checkpoints are kept as checkpoint-<it>.pt
     log_every: int = 50
     seed: int = 0
     device: str = "auto"
@@ -494,6 +496,7 @@ class Trainer:
         last_ck = time.time()
         budget = cfg.minutes * 60 if cfg.minutes else float("inf")
         total = cfg.iterations
+        self.keep_its = {int(x) for x in str(cfg.keep_at).split(",") if x.strip()}
         bar = Progress(total, "train", enabled=self.rank == 0 and sys.stderr.isatty())
         bar.n = self.it
         run_avg = {}
@@ -519,6 +522,8 @@ class Trainer:
                                             **{k: round(v, 6) for k, v in run_avg.items()}}) + "\n")
                     if not sys.stderr.isatty():
                         self.log(f"it {self.it} t {self.elapsed / 60:.1f} min " + " ".join(f"{k} {v:.4g}" for k, v in run_avg.items()))
+            if self.rank == 0 and self.it in self.keep_its:
+                save_checkpoint(self.run / f"checkpoint-{self.it}.pt", self.state())
             done = self.elapsed - elapsed0 >= budget
             if self.rank == 0 and (time.time() - last_ck > cfg.ckpt_minutes * 60 or self.it >= total or done):
                 save_checkpoint(ck_path, self.state())
@@ -537,7 +542,7 @@ class Trainer:
 
 
 # schedule fields a resumed run may change when they are given on the command line
-RESUME_OVERRIDES = {"lr_decay_it", "lr_decay", "trans_max", "ckpt_minutes", "log_every", "threads", "bf16"}
+RESUME_OVERRIDES = {"lr_decay_it", "lr_decay", "trans_max", "ckpt_minutes", "log_every", "threads", "bf16", "keep_at"}
 
 
 def parse_args(argv):
@@ -546,7 +551,7 @@ def parse_args(argv):
     ap = argparse.ArgumentParser(prog="python -m usdinbetween.train train", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, help="folder of LaFAN1-skeleton BVH files")
-    ap.add_argument("--split", default=d.split, choices=["bandai", "lafan1"])
+    ap.add_argument("--split", default=d.split, choices=sorted(SPLITS))
     ap.add_argument("--run-dir", "--run", dest="run", required=True, help="run directory (resumed when it holds a checkpoint)")
     ap.add_argument("--cache", default="", help="window cache directory")
     ap.add_argument("--init", default="", help="start from this checkpoint's generator weights (fresh optimiser)")

@@ -90,6 +90,18 @@ def npss(gt_seq, pred_seq) -> float:
     return float(np.average(emd, weights=gt_total))
 
 
+FEET = (3, 7)   # LaFAN1 LeftFoot, RightFoot
+
+
+def foot_speed(gpos) -> float:
+    """Mean horizontal speed (cm per frame) of the feet relative to the root over a
+    transition (N, n, J, 3): a stride shows even when the root stays in place."""
+    rel = np.asarray(gpos)[:, :, FEET, :] - np.asarray(gpos)[:, :, :1, :]
+    if rel.shape[1] < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(rel[..., [0, 2]], axis=1), axis=-1).mean())
+
+
 def _predict(generator, ctx_rot, ctx_root, target_rot, target_root, n, batch_size):
     B, J = ctx_rot.shape[0], ctx_rot.shape[2]
     rots, roots = [], []
@@ -145,7 +157,8 @@ def evaluate_length(generator, rot, root, stats, parents, n: int, n_past: int = 
     q = l2q_frames(gt_grot, pr_grot)
     p = l2p_frames(gt_gpos, pr_gpos, x_mean, x_std)
     s = npss(gt_grot.reshape(N, n, -1), pr_grot.reshape(N, n, -1))
-    return ({"l2q": float(q.mean()), "l2p": float(p.mean()), "npss": s},
+    return ({"l2q": float(q.mean()), "l2p": float(p.mean()), "npss": s,
+             "foot_speed": foot_speed(pr_gpos), "foot_speed_gt": foot_speed(gt_gpos)},
             {"l2q": q.mean(axis=0), "l2p": p.mean(axis=0)})
 
 
@@ -153,7 +166,7 @@ def evaluate_detailed(generator, windows, stats, lengths=LENGTHS, n_past: int = 
                       batch_size: int | None = 1024):
     """Like :func:`evaluate`, and also the per-frame error curves
     ``{str(n): {"l2q": (n,), "l2p": (n,)}}`` averaged over windows."""
-    res = {"l2q": {}, "l2p": {}, "npss": {}}
+    res = {"l2q": {}, "l2p": {}, "npss": {}, "foot_speed": {}, "foot_speed_gt": {}}
     curves = {}
     for n in lengths:
         m, c = evaluate_length(generator, windows.rot, windows.root, stats, windows.parents,
