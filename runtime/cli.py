@@ -21,7 +21,7 @@ from pathlib import Path
 
 from usdinbetween.interchange.errors import UsdInbetweenError
 
-COMMANDS = ("fill", "transition", "convert", "convert-dataset", "info", "preview", "rigmap")
+COMMANDS = ("fill", "transition", "convert", "convert-dataset", "info", "preview", "rigmap", "models")
 
 
 def _read(path, **kw):
@@ -295,6 +295,20 @@ def cmd_convert_dataset(a) -> int:
     return 0 if s.files else 2
 
 
+def cmd_models(a) -> int:
+    """The shipped models: name, file, training data, license, one benchmark line."""
+    from usdinbetween.runtime import registry
+    d = registry.default_name()
+    for name, e in registry.index()["models"].items():
+        path = registry.models_dir() / e["file"]
+        size = f"{path.stat().st_size / 1e6:.1f} MB" if path.is_file() else "not installed"
+        print(f"{name}{' (default)' if name == d else ''}: {e['file']}, {size}")
+        for k in ("description", "data", "license", "benchmark"):
+            if e.get(k):
+                print(f"  {k}: {e[k]}")
+    return 0
+
+
 def cmd_info(a) -> int:
     from usdinbetween.interchange import formats
     from usdinbetween.interchange.rigmap import RigMap
@@ -359,7 +373,7 @@ def cmd_rigmap(a) -> int:
 
 
 def _model_options(p):
-    p.add_argument("--model", default=None, help="ONNX model (default: the shipped model)")
+    p.add_argument("--model", default=None, help="a shipped model's name (usdinbetween models) or an ONNX file (default: the default shipped model)")
     p.add_argument("--rig-map", default=None, help="preset name or JSON map (default: chosen by joint names)")
     p.add_argument("--sigma", type=float, default=0.0, help="target noise for variety (paper: 0.5; 0 = deterministic)")
     p.add_argument("--seed", type=int, default=None)
@@ -411,6 +425,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--keep-first-frame", action="store_true",
                    help="keep a leading reference-pose (T-pose) frame; by default it is detected and dropped")
     d.set_defaults(func=cmd_convert_dataset)
+    mo = sub.add_parser("models", help="the shipped models (names for --model): data, license, benchmark")
+    mo.set_defaults(func=cmd_models)
     i = sub.add_parser("info", help="skeleton, detected rig map, keys and gaps")
     i.add_argument("file")
     i.add_argument("--rig-map", default=None)

@@ -55,7 +55,6 @@ OUTPUTS = ("next_rot", "next_root", "next_contacts", "h_out", "c_out")
 META_KEY = "usdinbetween"
 UNIT_TOL = 1e-3          # quaternions with | |q| - 1 | below this are normalised, others rejected
 LONG_FACTOR = 4          # n_frames above LONG_FACTOR * max_transition warns
-DEFAULT_MODEL = "models/default.onnx"
 MODEL_HINT = "pass --model FILE.onnx (see runtime/models/README.md for how to get one)"
 
 
@@ -93,8 +92,9 @@ class Pose:
 
 
 def default_model_path() -> Path:
-    """``runtime/models/default.onnx`` from the installed package data (may not exist)."""
-    return Path(str(resources.files("usdinbetween.runtime").joinpath(DEFAULT_MODEL)))
+    """The default shipped model's file from the installed package data (may not exist)."""
+    from .registry import default_name, index, models_dir
+    return models_dir() / index()["models"][default_name()]["file"]
 
 
 # --------------------------------------------------------------------- input checks
@@ -219,8 +219,8 @@ class Handle:
 # --------------------------------------------------------------------- the stepper
 
 class Stepper:
-    """An ONNX generator behind a per-frame API. ``model_path`` None: the installed default
-    model (``runtime/models/default.onnx``). ``threads``: onnxruntime intra-op threads
+    """An ONNX generator behind a per-frame API. ``model_path``: a shipped model's name
+    (``usdinbetween models`` lists them), a path to an ONNX file, or None for the default. ``threads``: onnxruntime intra-op threads
     (default 1, which leaves the host application's other cores alone; on the 2-core
     benchmark machine 2 threads cut the batch-1 step by about 40 % and help big batches;
     0: onnxruntime's default)."""
@@ -228,14 +228,13 @@ class Stepper:
     def __init__(self, model_path=None, threads: int | None = None, providers=None):
         import onnxruntime as ort
 
+        from .registry import resolve
         if model_path is None:
             path = default_model_path()
             if not path.is_file():
                 raise ModelError(f"no default model is installed ({path} does not exist); {MODEL_HINT}")
         else:
-            path = Path(model_path)
-            if not path.is_file():
-                raise ModelError(f"{path}: no such model file; {MODEL_HINT}")
+            path = resolve(model_path)          # a shipped model's name, or a path
         self.path = path
         so = ort.SessionOptions()
         n = 1 if threads is None else int(threads)
