@@ -127,3 +127,10 @@ def test_init_from_a_plain_run_starts_a_delta_run_at_interpolation(dataset, tmp_
     ck = loop.load_checkpoint(tmp_path / "delta" / "checkpoint.pt")
     last = sorted(k for k in ck["generator"] if k.startswith("decoder.") and k.endswith(".weight"))[-1]
     assert float(ck["generator"][last].abs().max()) == 0.0      # lr 0: still the zeroed output layer
+
+
+def test_balance_weights_share_between_data_sets():
+    files = ["bandai/dataset-1/a.bvh"] * 90 + ["cmu/001/01_01.bvh"] * 10
+    assert np.isclose(loop.balance_weights(files, 0.0)[-10:].sum(), 0.10)      # uniform over windows
+    assert np.isclose(loop.balance_weights(files, 1.0)[-10:].sum(), 0.50)      # each data set equally often
+    assert np.isclose(loop.balance_weights(files, 0.5)[-10:].sum(), 10 ** 0.5 / (10 ** 0.5 + 90 ** 0.5))

@@ -63,6 +63,7 @@ class TrainConfig:
     mirror: bool = True
     sigma: float = 0.5                 # target noise std (sampled once per transition)
     bf16: bool = False                 # bfloat16 autocast for the matrix products (AMX on recent x86 CPUs)
+    balance: float = 0.0               # 0: windows uniformly; 1: each data set (top-level folder) equally often (not in the paper)
     inplace_p: float = 0.0             # share of training windows with the horizontal root motion removed (not in the paper)
     ckpt_minutes: float = 3.0
     keep_at: str = ""                  # comma-separated iterations whose checkpoints are kept as checkpoint-<it>.pt
@@ -120,6 +121,16 @@ def in_place(rot, root, offsets, parents):
         _, gpos = fk(rot[a:a + 1024], lpos, parents)
         contacts[a:a + 1024] = foot_contacts(gpos)
     return root, contacts
+
+
+def balance_weights(files, balance: float) -> np.ndarray:
+    """Sampling probabilities of windows whose data sets (the first folder of each file's
+    path under the data folder) are weighted by count**-balance: 0 keeps every window
+    equally likely, 1 makes every data set equally likely."""
+    sets = [Path(f).parts[0] if len(Path(f).parts) > 1 else "" for f in files]
+    names, inv, counts = np.unique(sets, return_inverse=True, return_counts=True)
+    w = counts[inv].astype(np.float64) ** -float(balance)
+    return w / w.sum()
 
 
 def hemisphere_rule(rot, last_ctx: int, target: int):
@@ -274,6 +285,9 @@ class Trainer:
             raise InputError(f"{self.cfg.data}: training windows of {rot.shape[1]} frames cannot hold {self.cfg.n_past} "
                              f"past frames, a {self.cfg.trans_max}-frame transition and the target ({need} frames)")
         self.n_windows = len(rot)
+        self.window_p = None
+        if self.cfg.balance > 0 and getattr(windows, "files", None):
+            self.window_p = balance_weights(windows.files, self.cfg.balance)
 
     def build(self, stats=None):
         cfg = self.cfg
@@ -373,7 +387,10 @@ class Trainer:
             n_past = int(self.rng.integers(cfg.past_min, cfg.n_past + 1))
         span = n_past + L + 1
         start = int(self.rng.integers(0, W - span + 1))
-        idx = torch.from_numpy(self.rng.integers(0, self.n_windows, cfg.batch)).to(self.device)
+        if self.window_p is None:
+            idx = torch.from_numpy(self.rng.integers(0, self.n_windows, cfg.batch)).to(self.device)
+        else:
+            idx = torch.from_numpy(self.rng.choice(self.n_windows, cfg.batch, p=self.window_p)).to(self.device)
         sl = slice(start, start + span)
         r, p, c = rot[idx, sl], root[idx, sl], con[idx, sl]
         if self.inplace_data is not None:
