@@ -48,7 +48,12 @@ def main(argv=None) -> int:
     ap.add_argument("--archive", default=str(ARCHIVE))
     ap.add_argument("--picture", default="009/09_12.bvh", help="the file drawn")
     ap.add_argument("--frame", type=int, default=240, help="source frame drawn (120 fps)")
+    ap.add_argument("--picture-only", action="store_true", help="only draw the picture (reads one file)")
     a = ap.parse_args(argv)
+    if a.picture_only:
+        with tarfile.open(a.archive) as tf:
+            clip = read_bvh(a.picture, text=tf.extractfile(a.picture).read().decode("utf-8", "replace"))
+        return _picture(a, *(clip, to_rig(clip, None)[1]))
     t0 = time.time()
     rows, maps, failed = [], {}, []
     with tarfile.open(a.archive) as tf:
@@ -75,10 +80,13 @@ def main(argv=None) -> int:
         json.dump(result, f, indent=2)
         f.write("\n")
     print(json.dumps({k: v for k, v in result.items() if k != "map"}, indent=2))
+    return _picture(a, *pic)
+
+
+def _picture(a, clip, rm) -> int:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    clip, rm = pic
     fr = min(a.frame, clip.num_frames - 1)
     lf = rm.to_lafan1(clip.slice(fr, fr + 1))
     fig, axes = plt.subplots(1, 2, figsize=(9, 5.5), sharey=True)
