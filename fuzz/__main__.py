@@ -17,7 +17,8 @@ def main(argv=None) -> int:
     p.add_argument("--cases", type=int, default=None, help="cases per family (default 100 without --minutes)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--families", default="bvh,gltf,usd")
-    p.add_argument("--timeout", type=float, default=10.0, help="per-case time limit, seconds")
+    p.add_argument("--timeout", type=float, default=10.0, help="per-case limit, CPU seconds")
+    p.add_argument("--wall-timeout", type=float, default=600.0, help="per-case watchdog, wall-clock seconds")
     p.add_argument("--json", default=None, help="write counts, stats and the bad cases here")
     p.add_argument("--keep", default=None, help="folder for the files of every bad case")
     a = p.parse_args(argv)
@@ -32,11 +33,12 @@ def main(argv=None) -> int:
         if i % 500 == 0:
             print(f"{i} cases, {time.time() - t0:.0f} s: " + json.dumps(counts), flush=True)
 
-    counts, bad, stats = campaign(n, a.minutes, a.seed, fams, a.timeout, progress=progress, keep_failures=a.keep)
+    counts, bad, stats = campaign(n, a.minutes, a.seed, fams, a.timeout, progress=progress, keep_failures=a.keep,
+                                   wall_timeout=a.wall_timeout)
     cols = GOOD + BAD
     print("family " + " ".join(cols))
     for f in fams:
-        print(f"{f} " + " ".join(str(counts[f][c]) for c in cols) + f"  (max {stats[f]['max_seconds']:.2f} s, "
+        print(f"{f} " + " ".join(str(counts[f][c]) for c in cols) + f"  (max {stats[f]['max_seconds']:.2f} s wall, {stats[f]['max_cpu_seconds']:.2f} s CPU, "
               f"{stats[f]['max_peak_mb']:.0f} MB peak, largest input {stats[f]['max_size']:,} bytes)")
     if a.json:
         with open(a.json, "w") as fh:

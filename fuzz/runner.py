@@ -11,7 +11,7 @@ Outcome classes (the first that applies):
 
 - ``traceback``: main raised (any exception other than the project's one-line exits);
 - ``hang``: the case used more than the time limit of CPU (10 s), or ran past the wall-clock
-  watchdog (60 s: the machine may be shared, so the limit is on CPU time; the worker is then
+  watchdog (600 s: the machine may be shared, so the limit is on CPU time; the worker is then
   killed);
 - ``crash``: the worker died (a C++ abort, a segfault, the kernel's OOM killer);
 - ``memory``: MemoryError under the address-space cap, or a peak above the memory limit;
@@ -378,7 +378,7 @@ def make_case(rng: random.Random, family: str, seeds: dict, seed_dir: Path, work
 def campaign(n_per_family: int | None = None, minutes: float | None = None, seed: int = 0,
              families=("bvh", "gltf", "usd"), case_timeout: float = 10.0, mem_cap_mb: float = 3072,
              mem_limit_mb: float = 2048, work: Path | None = None, progress=None, keep_failures: Path | None = None,
-             wall_timeout: float = 60.0):
+             wall_timeout: float = 600.0):
     """Run the campaign; returns (counts {family: {outcome: n}}, records of bad cases,
     stats {family: {"cases", "max_seconds", "max_peak_mb", "max_size"}})."""
     work = Path(work or tempfile.mkdtemp(prefix="usdinbetween-fuzz-"))
