@@ -111,8 +111,10 @@ def test_delta_inplace_bf16_run_trains_and_refuses_changed_resume(dataset, tmp_p
     ck = loop.load_checkpoint(run / "checkpoint.pt")
     assert ck["model_config"]["delta_interp"] is True and ck["config"]["inplace_p"] == 0.5
     assert all(torch.isfinite(v).all() for v in ck["generator"].values())
-    with pytest.raises(InputError, match="--inplace-p 0.0"):
-        _train(dataset, run, "--iterations", "6", "--delta-interp", "--inplace-p", "0.0")
+    with pytest.raises(InputError, match="--sigma 0.2"):
+        _train(dataset, run, "--iterations", "6", "--delta-interp", "--sigma", "0.2")
+    with pytest.raises(InputError, match="--hidden 64"):
+        loop.main(["--data", str(dataset), "--split", "bandai", "--run", str(run), "--hidden", "64", "--iterations", "6"])
     with pytest.raises(InputError, match="--split"):
         loop.main(["--data", str(dataset), "--split", "lafan1", "--run", str(run), "--hidden", "32", "--iterations", "6"])
     # the budget may change: this resumes

@@ -559,7 +559,8 @@ class Trainer:
 
 
 # schedule fields a resumed run may change when they are given on the command line
-RESUME_OVERRIDES = {"lr_decay_it", "lr_decay", "trans_max", "ckpt_minutes", "log_every", "threads", "bf16", "keep_at"}
+RESUME_OVERRIDES = {"lr_decay_it", "lr_decay", "trans_max", "ckpt_minutes", "log_every", "threads", "bf16", "keep_at",
+                    "balance", "inplace_p"}   # sampling and schedule: a later phase may change them
 
 
 def parse_args(argv):
