@@ -31,7 +31,7 @@ def _parser() -> argparse.ArgumentParser:
         description="In-betweening benchmark: L2Q, L2P and NPSS of the zero-velocity and "
                     "interpolation baselines (and an ONNX model) on a split's test windows.")
     p.add_argument("--data", required=True, help="folder of LaFAN1-skeleton BVH files (searched recursively)")
-    p.add_argument("--split", required=True, choices=sorted(data._splits.SPLITS), help="split rule")
+    p.add_argument("--split", required=True, help="split rule: " + ", ".join(sorted(data._splits.SPLITS)))
     p.add_argument("--model", help="ONNX in-betweening model to evaluate besides the baselines")
     p.add_argument("--out", required=True, help="results JSON to write")
     p.add_argument("--plot", help="PNG of the per-frame errors across a 30-frame transition")

@@ -569,7 +569,7 @@ def parse_args(argv):
     ap = argparse.ArgumentParser(prog="python -m usdinbetween.train train", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, help="folder of LaFAN1-skeleton BVH files")
-    ap.add_argument("--split", default=d.split, choices=sorted(SPLITS))
+    ap.add_argument("--split", default=d.split, help="split rule: " + ", ".join(sorted(SPLITS)))
     ap.add_argument("--run-dir", "--run", dest="run", required=True, help="run directory (resumed when it holds a checkpoint)")
     ap.add_argument("--cache", default="", help="window cache directory")
     ap.add_argument("--init", default="", help="start from this checkpoint's generator weights (fresh optimiser)")
@@ -619,8 +619,9 @@ def check_resume(cfg: "TrainConfig", a, given: set[str], where) -> None:
 
 def main(argv=None) -> int:
     a = parse_args(argv)
+    from .splits import check_split
+    check_split(a.split)
     run = Path(a.run)
-    run.mkdir(parents=True, exist_ok=True)
     ck_path = run / "checkpoint.pt"
     if ck_path.exists():
         ck = load_checkpoint(ck_path)
@@ -658,6 +659,7 @@ def main(argv=None) -> int:
     elif a.init:
         tr.init_weights(a.init)
     if tr.rank == 0:
+        run.mkdir(parents=True, exist_ok=True)     # only once the data and options are known to be usable
         (run / "config.json").write_text(json.dumps({**asdict(cfg), "git": git_revision()}, indent=2))
     try:
         tr.fit()
