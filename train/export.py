@@ -43,6 +43,26 @@ INPUTS = ["rot", "root", "prev_root", "contacts", "target_rot", "target_root", "
 OUTPUTS = ["next_rot", "next_root", "next_contacts", "h_out", "c_out"]
 LICENSE = ("CC BY-NC 4.0, inherited from the Bandai Namco Research Motion Dataset (Kobayashi et al. 2023, "
            "arXiv:2306.08861): non-commercial use only, with credit")
+CMU_ACKNOWLEDGEMENT = ("The data used in this project was obtained from mocap.cs.cmu.edu. The database was created "
+                       "with funding from NSF EIA-0196217.")
+
+
+DATASETS = {"bandai": "Bandai Namco Research Motion Dataset, training split (all but dataset-2 'youthful' and dataset-1 'normal')",
+            "cmu": "CMU Graphics Lab Motion Capture Database, cmu-train (subjects 1, 2, 3, 5, 7, 8, 10, 11, 13)",
+            "lafan1": "Ubisoft La Forge LaFAN1, subjects 1-4"}
+
+
+def datasets_of(split: str) -> list[str]:
+    return [DATASETS[p] for p in str(split).split("+") if p in DATASETS]
+
+
+def license_of(split: str) -> str:
+    """The license text of a model trained on ``split`` (the CMU terms add an acknowledgement)."""
+    text = LICENSE
+    if "cmu" in str(split):
+        text += ("; also trained on the CMU Graphics Lab Motion Capture Database (cgspeed Daz-friendly BVH release, "
+                 "free for all uses, not for resale): " + CMU_ACKNOWLEDGEMENT)
+    return text
 
 
 class ClipPLU(torch.nn.Module):
@@ -115,9 +135,10 @@ def metadata(gen: Generator, ck: dict | None = None, extra: dict | None = None) 
         "canonical_frame": "root centred (XZ), facing +X at the last context frame, cm, Y up",
         "tta": "target_index - input_frame_index (last context frame: L+1)",
         "model_config": gen.cfg.to_dict(),
-        "training": {"data": cfg.get("data", ""), "split": cfg.get("split", ""), "iterations": int((ck or {}).get("it", 0)),
+        "training": {"data": cfg.get("data", ""), "split": cfg.get("split", ""),
+                     "datasets": datasets_of(cfg.get("split", "")), "iterations": int((ck or {}).get("it", 0)),
                      "wall_clock_s": round(float((ck or {}).get("elapsed", 0.0)), 1), "git": (ck or {}).get("git", "")},
-        "license": LICENSE,
+        "license": license_of(cfg.get("split", "")),
     }
     if extra:
         meta.update(extra)
