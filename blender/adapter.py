@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 import bpy
-from mathutils import Euler, Matrix, Quaternion
+from mathutils import Euler, Quaternion
 
 from usdinbetween.interchange import quat, resample
 from usdinbetween.interchange.clip import Clip
@@ -27,7 +27,6 @@ from usdinbetween.interchange.skeleton import Skeleton
 MODEL_FPS = 30.0
 Z_UP_TO_Y_UP = np.array([math.sqrt(0.5), -math.sqrt(0.5), 0.0, 0.0])   # -90 degrees about X: (x, y, z) -> (x, z, -y)
 ROOT_JOINT = "<armature>"
-LOC, ROT = "location", "rotation"
 
 
 def _rot_paths(mode: str):
@@ -326,7 +325,7 @@ def write_action(rig: Rig, action, data: ActionData, clip: Clip, frames) -> None
                 _set_curve(cb, f'pose.bones["{name}"].location', i, name, frames, lv[:, i])
 
 
-def new_action_like(src, name: str, obj):
+def new_action_like(src, name: str):
     """A copy of ``src`` (its other channels, markers and settings kept) named ``name``."""
     act = src.copy()
     act.name = name

@@ -93,7 +93,7 @@ def fill(obj, scene, opts: Options, replace: bool = False, progress=None):
     """Fill every gap of the active armature's action; returns (action, report)."""
     rig, action, data, clip = _prepared(obj, scene)
     out, report = _fill_clip(rig, data, clip, opts, seed=opts.seed, sigma=opts.sigma, progress=progress)
-    target = action if replace else adapter.new_action_like(action, f"{action.name}.inbetween", obj)
+    target = action if replace else adapter.new_action_like(action, f"{action.name}.inbetween")
     try:
         adapter.write_action(rig, target, data, out, data.frames)
     except BaseException:
@@ -119,7 +119,7 @@ def variations(obj, scene, opts: Options, k: int, progress=None):
     made = []
     try:
         for i, out in enumerate(results):
-            act = adapter.new_action_like(action, f"{action.name}.var{i + 1}", obj)
+            act = adapter.new_action_like(action, f"{action.name}.var{i + 1}")
             made.append(act)
             adapter.write_action(rig, act, data, out, data.frames)
             act.use_fake_user = True
@@ -171,7 +171,7 @@ def transition(obj, scene, opts: Options, action_a, action_b, frames: int, align
                         fps=A.fps, keys=keys, name=name, source=A.source)
     out = cli._back(filled, rm, original)
     import bpy
-    act = adapter.new_action_like(action_a, name, obj)
+    act = adapter.new_action_like(action_a, name)
     try:
         frames_out = da.frames[0] + np.arange(out.num_frames)
         adapter.write_action(rig, act, None, out, frames_out)

@@ -5,12 +5,13 @@ The zip holds ``blender/`` (manifest, ``__init__``, ``adapter``, ``ops``) and, u
 (Blender installs the listed wheels when the extension is installed; it does not resolve
 dependencies, so every one is listed):
 
-- ``usdinbetween`` itself, built from this checkout (its default int8 model included as
-  package data; the portable model is left out: it is for other engines);
+- ``usdinbetween`` itself, a pure-Python wheel written from this checkout by the layout in
+  ``pyproject.toml`` (its default int8 model included as package data; the portable model
+  is left out: it is for other engines);
 - ``onnxruntime`` (the version installed here) and what it declares it needs besides numpy,
   which Blender bundles: ``flatbuffers``, ``packaging``, ``protobuf``; for each platform
-  asked for (``linux-x64`` by default, also ``windows-x64``, ``macos-arm64``,
-  ``macos-x64``), downloaded with ``pip download --only-binary=:all:`` for Blender's Python
+  asked for (``linux-x64`` by default, also ``windows-x64`` and ``macos-arm64``),
+  downloaded with ``pip download --only-binary=:all:`` for Blender's Python
   3.11 (Blender 4.2 to 5.0).
 
 ``usd-core`` and ``pygltflib`` are not bundled: the extension reads and writes Blender's own
@@ -22,7 +23,6 @@ import argparse
 import importlib.metadata as md
 import os
 import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -36,9 +36,9 @@ PY = "3.11"
 PLATFORMS = {   # Blender platform -> pip platform tags
     "linux-x64": ["manylinux_2_28_x86_64", "manylinux_2_27_x86_64", "manylinux_2_17_x86_64", "manylinux2014_x86_64"],
     "windows-x64": ["win_amd64"],
-    "macos-arm64": ["macosx_13_0_arm64", "macosx_12_0_arm64", "macosx_11_0_arm64", "macosx_13_0_universal2"],
-    "macos-x64": ["macosx_13_0_x86_64", "macosx_11_0_x86_64", "macosx_13_0_universal2"],
-}
+    "macos-arm64": ["macosx_15_0_arm64", "macosx_14_0_arm64", "macosx_13_0_arm64", "macosx_12_0_arm64",
+                    "macosx_11_0_arm64"],
+}   # onnxruntime ships no Intel macOS wheels any more (1.2x), so there is no macos-x64
 DEPS = ("flatbuffers", "packaging", "protobuf")
 LEAVE_OUT = ("usdinbetween/runtime/models/default-portable.onnx",)
 
@@ -55,19 +55,49 @@ def _pip(*args) -> None:
         raise SystemExit(f"error: pip {' '.join(args[:2])} failed: {' / '.join(tail)}")
 
 
-def strip_wheel(path: Path, leave_out=LEAVE_OUT) -> None:
-    """Rewrite a wheel without the files in ``leave_out`` (and their RECORD lines)."""
-    tmp = path.with_suffix(".tmp")
-    with zipfile.ZipFile(path) as zin, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zout:
-        for item in zin.infolist():
-            if item.filename in leave_out:
-                continue
-            data = zin.read(item.filename)
-            if item.filename.endswith(".dist-info/RECORD"):
-                data = b"".join(l for l in data.splitlines(keepends=True)
-                                if l.split(b",")[0].decode() not in leave_out)
-            zout.writestr(item, data)
-    os.replace(tmp, path)
+def project_wheel(dest: Path, leave_out=LEAVE_OUT) -> Path:
+    """The pure-Python wheel of this checkout, written directly from ``pyproject.toml``'s
+    package-dir / packages / package-data (no build backend run: fast, nothing written into
+    the checkout), without the files in ``leave_out``."""
+    import base64
+    import fnmatch
+    import hashlib
+    import tomllib
+    cfg = tomllib.loads((REPO / "pyproject.toml").read_text())
+    proj, st = cfg["project"], cfg["tool"]["setuptools"]
+    name, version = proj["name"], proj["version"]
+    files = {}                                  # path in the wheel -> source file
+    for pkg in st["packages"]:
+        src = REPO / st["package-dir"][pkg]
+        dst = pkg.replace(".", "/")
+        globs = ["*.py"] + st.get("package-data", {}).get(pkg, [])
+        for f in sorted(src.rglob("*")):
+            rel = f.relative_to(src).as_posix()
+            if f.is_file() and "__pycache__" not in rel and any(fnmatch.fnmatch(rel, g) for g in globs) \
+                    and (f.suffix != ".py" or "/" not in rel) and f"{dst}/{rel}" not in leave_out:
+                files[f"{dst}/{rel}"] = f
+    info = f"{name}-{version}.dist-info"
+    meta = [f"Metadata-Version: 2.1", f"Name: {name}", f"Version: {version}",
+            f"Summary: {proj.get('description', '')}", f"Requires-Python: {proj.get('requires-python', '')}"]
+    meta += [f"Requires-Dist: {d}" for d in proj.get("dependencies", [])]
+    extra = {f"{info}/METADATA": "\n".join(meta) + "\n",
+             f"{info}/WHEEL": "Wheel-Version: 1.0\nGenerator: build_blender_extension\nRoot-Is-Purelib: true\nTag: py3-none-any\n",
+             f"{info}/top_level.txt": f"{name}\n"}
+    out = dest / f"{name}-{version}-py3-none-any.whl"
+    record = []
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        def put(arc, data: bytes):
+            z.writestr(zipfile.ZipInfo(arc, date_time=(2020, 1, 1, 0, 0, 0)), data, zipfile.ZIP_DEFLATED)
+            h = base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
+            record.append(f"{arc},sha256={h},{len(data)}")
+        for arc, f in files.items():
+            put(arc, f.read_bytes())
+        for arc, text in extra.items():
+            put(arc, text.encode())
+        record.append(f"{info}/RECORD,,")
+        z.writestr(zipfile.ZipInfo(f"{info}/RECORD", date_time=(2020, 1, 1, 0, 0, 0)), "\n".join(record) + "\n",
+                   zipfile.ZIP_DEFLATED)
+    return out
 
 
 def build(out_dir: Path, platforms: list[str], wheel_dir: Path | None = None) -> Path:
@@ -78,9 +108,7 @@ def build(out_dir: Path, platforms: list[str], wheel_dir: Path | None = None) ->
     with tempfile.TemporaryDirectory() as td:
         wheels = Path(td) / "wheels"
         wheels.mkdir()
-        _pip("wheel", "--no-deps", "-q", "-w", str(wheels), str(REPO))
-        for w in wheels.glob("usdinbetween-*.whl"):
-            strip_wheel(w)
+        project_wheel(wheels)
         ort = md.version("onnxruntime")
         for plat in platforms:
             tags = [a for t in PLATFORMS[plat] for a in ("--platform", t)]
