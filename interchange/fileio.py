@@ -209,7 +209,12 @@ def input_files(path) -> list[Path]:
         pass
     uniq, seen = [], set()
     for f in files:
-        k = str(f.resolve()) if f is not p else None
+        if f is not p and "\0" in str(f):
+            continue  # not a path any file can have (a NUL byte in an asset path)
+        try:
+            k = str(f.resolve()) if f is not p else None
+        except (OSError, ValueError, RuntimeError):
+            continue
         if k not in seen:
             seen.add(k)
             uniq.append(f)

@@ -75,6 +75,11 @@ def test_output_may_not_be_the_input_itself(run):
     refused(run, ["bvh/walk.bvh"], lambda d: ["convert", d / "bvh/walk.bvh", d / "bvh/walk.bvh"], "input")
 
 
+def test_nul_byte_in_a_sublayer_path_is_one_line(run):
+    # found by the long fuzz run: a NUL byte in an asset path broke the output check
+    refused(run, ["usd/nul_sublayer.usda"], lambda d: ["convert", d / "usd/nul_sublayer.usda", d / "out.bvh"])
+
+
 def test_input_files_lists_every_layer():
     files = {p.name for p in fileio.input_files(HOSTILE / "usd/top.usda")}
     assert {"top.usda", "walk.usda"} <= files
