@@ -163,7 +163,7 @@ def scenario_transition(out, a_glb, b_glb, frames, align=True):
     out["bones"] = [pb.name for pb in obj.pose.bones]
 
 
-def scenario_mixamo(out, bvh_keys):
+def scenario_mixamo(out, bvh_keys, clip_out=None):
     """A Mixamo-named armature at 24 fps (Z up, metres, bones like Blender's own), given the
     sample walk, its action thinned to keys, then filled."""
     import numpy as np
@@ -226,6 +226,10 @@ def scenario_mixamo(out, bvh_keys):
         fc.update()
     out["thinned_frames"] = sorted({int(round(k.co[0])) for fc in adapter._fcurves(action, obj) for k in fc.keyframe_points})
     out["truth"] = _bl_world(bpy, obj, bvh_keys)
+    if clip_out:     # the same input for the command line: the armature's clip (rest pose included) as glTF
+        from usdinbetween.interchange import formats
+        c = adapter.clip_of(rig, adapter.read_action(rig, action), 24.0)
+        formats.write_clip(c.copy(skeleton=c.skeleton.copy(names=["Armature"] + c.skeleton.names[1:])), clip_out)
     out["fill"] = _bl_run(bpy, "fill")
     out["fps"] = bpy.context.scene.render.fps
     out["world"] = _bl_world(bpy, obj, range(on_rig.num_frames))
@@ -295,6 +299,19 @@ def scenario_bad(out, glb, corrupt):
     out.update(res)
 
 
+def scenario_all(out, zip_path, runs):
+    """Install the extension, then every scenario in ``runs`` ([name, key, args]) in this one
+    Blender process (each starts from factory settings); a failure is kept per scenario."""
+    import traceback
+    scenario_install(out.setdefault("install", {}), zip_path)
+    for name, key, args in runs:
+        res = out.setdefault(key, {})
+        try:
+            globals()["scenario_" + name](res, **args)
+        except Exception:
+            res["traceback"] = traceback.format_exc()
+
+
 if __name__ == "__main__":
     name, out_path, args = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
     result: dict = {}
@@ -332,9 +349,30 @@ _WHY = _has_bpy()
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(_WHY is not None, reason=_WHY or "")]
 
 
+MIXAMO_KEYS = list(range(0, 8)) + [32, 56, 80, 96]
+
+
 @pytest.fixture(scope="module")
-def blender(tmp_path_factory):
-    """(run(scenario, **args) -> dict) in a Blender with the freshly built extension installed."""
+def inputs(tmp_path_factory):
+    """The files the scenarios read: the sample, two clips to join (cut from the command line's
+    fill of the sample), a corrupt model."""
+    from usdinbetween.interchange import formats
+    d = tmp_path_factory.mktemp("inputs")
+    full = d / "full.glb"
+    _cli(REPO / "samples" / "stage.glb", "-o", full)          # every frame
+    clip = formats.read_clip(str(full))
+    a, b = d / "a.glb", d / "b.glb"
+    formats.write_clip(clip.slice(0, 40).copy(keys=np.ones(40, bool)), a)
+    formats.write_clip(clip.slice(130, 170).copy(keys=np.ones(40, bool)), b)
+    corrupt = d / "corrupt.onnx"
+    corrupt.write_bytes(b"\x08\x07 not an onnx model")
+    return {"glb": REPO / "samples" / "stage.glb", "a": a, "b": b, "corrupt": corrupt, "mixamo": d / "mixamo24.glb"}
+
+
+@pytest.fixture(scope="module")
+def blender(tmp_path_factory, inputs):
+    """What each scenario saw, from ONE headless Blender with the freshly built extension
+    installed (into a temporary extensions folder)."""
     root = tmp_path_factory.mktemp("blender")
     env = dict(os.environ, BLENDER_USER_EXTENSIONS=str(root / "extensions"), BLENDER_USER_CONFIG=str(root / "config"),
                BLENDER_USER_SCRIPTS=str(root / "scripts"), PYTHONNOUSERSITE="1")
@@ -343,20 +381,28 @@ def blender(tmp_path_factory):
     assert r.returncode == 0, r.stderr[-2000:]
     zips = list((root / "dist").glob("usdinbetween_blender-*.zip"))
     assert len(zips) == 1
-
-    def run(name, **args):
-        out = root / f"{name}.json"
-        p = subprocess.run([BLENDER_PY, __file__, name, str(out), json.dumps(args)], capture_output=True, text=True,
-                           env=env, timeout=600, cwd=str(root))
-        assert out.is_file(), p.stderr[-3000:]
-        d = json.loads(out.read_text())
-        assert "traceback" not in d, d["traceback"]
-        return d
-    inst = run("install", zip_path=str(zips[0]))
+    runs = [("sample", "sample", {"glb": str(inputs["glb"])}),
+            ("transition", "transition_noalign", {"a_glb": str(inputs["a"]), "b_glb": str(inputs["b"]), "frames": 20,
+                                                  "align": False}),
+            ("transition", "transition_align", {"a_glb": str(inputs["a"]), "b_glb": str(inputs["b"]), "frames": 20,
+                                                "align": True}),
+            ("mixamo", "mixamo", {"bvh_keys": MIXAMO_KEYS, "clip_out": str(inputs["mixamo"])}),
+            ("bad", "bad", {"glb": str(inputs["glb"]), "corrupt": str(inputs["corrupt"])})]
+    out = root / "all.json"
+    p = subprocess.run([BLENDER_PY, __file__, "all", str(out), json.dumps({"zip_path": str(zips[0]), "runs": runs})],
+                       capture_output=True, text=True, env=env, timeout=900, cwd=str(root))
+    assert out.is_file(), p.stderr[-3000:]
+    d = json.loads(out.read_text())
+    inst = d["install"]
+    assert "traceback" not in inst, inst["traceback"]
     assert inst["result"] == ["FINISHED"] and inst["has_fill"]
     assert str(root / "extensions") in inst["usdinbetween"]      # the wheel's copy, not this checkout
-    run.root = root
-    return run
+
+    def get(key):
+        res = d[key]
+        assert "traceback" not in res, res["traceback"]
+        return res
+    return get
 
 
 def _cli(*args):
@@ -382,7 +428,7 @@ def _height(gp):
 
 def test_fill_matches_the_command_line_and_keeps_the_keys(blender, tmp_path):
     glb = REPO / "samples" / "stage.glb"
-    d = blender("sample", glb=str(glb))
+    d = blender("sample")
     assert d["fill"] == [["FINISHED"], []]
     assert d["src_unchanged"] and d["new_action"].endswith(".inbetween")
     assert d["key_frames"] == list(range(10)) + [40, 70, 100, 130, 160, 190, 220]
@@ -412,16 +458,11 @@ def test_fill_matches_the_command_line_and_keeps_the_keys(blender, tmp_path):
     assert np.linalg.norm(v[0] - gpv[[25, 55, 85]], axis=-1).max() < 1e-3 * h
 
 
-def test_transition_matches_the_command_line(blender, tmp_path):
+def test_transition_matches_the_command_line(blender, inputs, tmp_path):
     from usdinbetween.interchange import formats
-    full = tmp_path / "full.glb"
-    _cli(REPO / "samples" / "stage.glb", "-o", full)          # every frame
-    clip = formats.read_clip(str(full))
-    a, b = tmp_path / "a.glb", tmp_path / "b.glb"
-    formats.write_clip(clip.slice(0, 40).copy(keys=np.ones(40, bool)), a)
-    formats.write_clip(clip.slice(130, 170).copy(keys=np.ones(40, bool)), b)
+    a, b = inputs["a"], inputs["b"]
     for align in (False, True):
-        d = blender("transition", a_glb=str(a), b_glb=str(b), frames=20, align=align)
+        d = blender("transition_align" if align else "transition_noalign")
         assert d["transition"] == [["FINISHED"], []], d["transition"]
         bl = np.array(d["world"])
         gb, _ = _world_of(b, d["bones"])
@@ -448,9 +489,10 @@ def test_transition_matches_the_command_line(blender, tmp_path):
             assert 5 < gap < 200, gap
 
 
-def test_mixamo_armature_at_24_fps(blender):
-    keys = list(range(0, 8)) + [32, 56, 80, 96]
-    d = blender("mixamo", bvh_keys=keys)
+def test_mixamo_armature_at_24_fps(blender, inputs, tmp_path):
+    keys = MIXAMO_KEYS
+    src = inputs["mixamo"]
+    d = blender("mixamo")
     assert d["fill"] == [["FINISHED"], []], d["fill"]
     assert d["fps"] == 24 and d["thinned_frames"] == keys
     w = np.array(d["world"])
@@ -463,13 +505,19 @@ def test_mixamo_armature_at_24_fps(blender):
     # no frame jumps by more than twice the fastest key-to-key step
     step = np.linalg.norm(np.diff(w, axis=0), axis=-1).max(axis=-1)
     assert step[8:].max() < 30, step.max()                  # cm per 1/24 s
+    # the command line on the same armature's clip at 24 fps gives the same joints
+    out = tmp_path / "mixamo24.out.glb"
+    _cli(src, "--keys", "0-7,32,56,80,96", "-o", out)
+    gp, clip = _world_of(out, d["bones"])
+    assert clip.fps == 24 and clip.num_frames == w.shape[0]
+    h = _height(gp)
+    err = np.linalg.norm(w - gp, axis=-1).max()
+    assert err < 1e-3 * h, (err, h)
     assert d["bones"][0] == "mixamorig:Hips"
 
 
-def test_bad_input_is_one_clear_report_and_changes_nothing(blender, tmp_path):
-    corrupt = tmp_path / "corrupt.onnx"
-    corrupt.write_bytes(b"\x08\x07 not an onnx model")
-    d = blender("bad", glb=str(REPO / "samples" / "stage.glb"), corrupt=str(corrupt))
+def test_bad_input_is_one_clear_report_and_changes_nothing(blender):
+    d = blender("bad")
 
     def one(key, *words):
         res, msgs = d[key]

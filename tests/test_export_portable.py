@@ -54,8 +54,17 @@ def _reference_transition(path, stepper, rot, root, n):
 
 
 def test_portable_export_from_checkpoint(tiny_model, make_motion, tmp_path):
-    from usdinbetween.train.export import PORTABLE_OPSET
-    path = _export(tiny_model, tmp_path / "p.onnx", portable=True)
+    import torch
+    from usdinbetween.train.export import PORTABLE_OPSET, main
+    from usdinbetween.train.model import FEATURE_LAYOUT_VERSION
+    ck = tmp_path / "tiny-train.pt"          # a training-style checkpoint, as `train` writes it
+    gen = tiny_model.generator
+    torch.save({"generator": gen.state_dict(), "model_config": gen.cfg.to_dict(), "config": {"model": gen.cfg.to_dict()},
+                "feature_layout": FEATURE_LAYOUT_VERSION, "it": 7}, ck)
+    path = tmp_path / "p.onnx"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")             # the TorchScript exporter's notices
+        assert main([str(ck), "-o", str(path), "--portable"]) == 0
     ops, opsets = _ops(path)
     assert opsets == {"": PORTABLE_OPSET} and PORTABLE_OPSET <= 15          # Sentis reads opsets 7-15
     assert ("", "LSTM") in ops and all(d == "" for d, _ in ops)
