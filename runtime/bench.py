@@ -73,7 +73,7 @@ def synthetic_motion(T: int, seed: int = 0):
 
 def step_stats(times_s: np.ndarray, batch: int) -> dict:
     t = np.asarray(times_s) * 1e3
-    return {"median_ms": round(float(np.median(t)), 4), "p99_ms": round(float(np.percentile(t, 99)), 4),
+    return {"median_ms": float(f"{np.median(t):.4g}"), "p99_ms": float(f"{np.percentile(t, 99):.4g}"),
             "frames_per_s": round(float(batch * len(t) / (t.sum() / 1e3)), 1)}
 
 
@@ -146,9 +146,9 @@ def ratios(res: dict) -> dict:
     out = {}
     o, t = res.get("onnxruntime", {}), res.get("torch", {})
     if "b1" in o and "b1" in t:
-        out["b1_median_onnxruntime_over_torch"] = round(o["b1"]["median_ms"] / t["b1"]["median_ms"], 3)
+        out["b1_median_onnxruntime_over_torch"] = float(f"{o['b1']['median_ms'] / t['b1']['median_ms']:.4g}")
     if "b1" in o and "b64" in o:
-        out["b64_over_b1_frames_per_s"] = round(o["b64"]["frames_per_s"] / o["b1"]["frames_per_s"], 2)
+        out["b64_over_b1_frames_per_s"] = float(f"{o['b64']['frames_per_s'] / o['b1']['frames_per_s']:.4g}")
     return out
 
 
