@@ -660,7 +660,9 @@ def main(argv=None) -> int:
         tr.init_weights(a.init)
     if tr.rank == 0:
         run.mkdir(parents=True, exist_ok=True)     # only once the data and options are known to be usable
-        (run / "config.json").write_text(json.dumps({**asdict(cfg), "git": git_revision()}, indent=2))
+        from usdinbetween.interchange.fileio import atomic_open
+        with atomic_open(run / "config.json", "w") as f:
+            f.write(json.dumps({**asdict(cfg), "git": git_revision()}, indent=2))
     try:
         tr.fit()
     except FloatingPointError as e:
