@@ -6,7 +6,8 @@ acceleration is defined), and is filled by ``Inbetweener.fill``.
 - arrival: the mean joint acceleration (cm/frame^2, world positions) of the last two generated
   frames and the key frame, for the model, the interpolation baseline and the ground truth;
 - foot sliding: horizontal foot travel per frame on the model's predicted contacts after the
-  foot lock, against the ground truth's on its own contacts.
+  foot lock, against the ground truth's on its own contacts; and the travel of the model's
+  (and interpolation's) feet on the frames where the ground truth's feet are planted.
 
     python scripts/runtime_quality.py --data BANDAI_LAFAN1 --split bandai [--in-place] [--windows 300] --out X.json
 """
@@ -57,7 +58,7 @@ def main():
     sk = lafan1()
     idx = np.linspace(0, len(w) - 1, min(a.windows, len(w))).astype(int)
     acc = {"model": [], "interp": [], "ground_truth": []}
-    slide_model, slide_gt = [], []
+    slide_model, slide_gt, slide_model_gtc, slide_interp_gtc = [], [], [], []
     keys = np.zeros(KEY + 2, bool)
     keys[:N_PAST] = True
     keys[KEY:] = True
@@ -76,14 +77,20 @@ def main():
             slide_model.append(g.sliding_after_cm)
             gap = np.zeros(KEY + 2, bool)
             gap[N_PAST:KEY] = True
-            slide_gt.append(foot_sliding(gp["ground_truth"], foot_contacts(gp["ground_truth"]), frames=gap))
+            gt_con = foot_contacts(gp["ground_truth"])
+            slide_gt.append(foot_sliding(gp["ground_truth"], gt_con, frames=gap))
+            slide_model_gtc.append(foot_sliding(gp["model"], gt_con, frames=gap))     # where the real foot was planted
+            slide_interp_gtc.append(foot_sliding(gp["interp"], gt_con, frames=gap))
             bar.update(1)
     res = {"windows": len(idx), "split": a.split, "in_place": a.in_place, "transition": N,
            "model": a.model or "default",
            "arrival_acceleration_cm_per_frame2": {k: float(np.mean(v)) for k, v in acc.items()},
            "arrival_ratio_to_ground_truth": {k: float(np.mean(v) / np.mean(acc["ground_truth"])) for k, v in acc.items()},
            "foot_sliding_cm_per_contact_frame": {"model_after_foot_lock": float(np.nanmean(slide_model)),
-                                                  "ground_truth": float(np.mean(slide_gt))}}
+                                                  "ground_truth": float(np.mean(slide_gt))},
+           "foot_sliding_on_ground_truth_contacts_cm": {"model_after_foot_lock": float(np.mean(slide_model_gtc)),
+                                                        "interp": float(np.mean(slide_interp_gtc)),
+                                                        "ground_truth": float(np.mean(slide_gt))}}
     with atomic_open(a.out) as f:
         json.dump(res, f, indent=2)
     print(json.dumps(res, indent=2))
