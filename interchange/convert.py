@@ -99,6 +99,8 @@ def _convert_one(args):
             clip = clip.copy(rotations=clip.rotations[1:], positions=clip.positions[1:], keys=clip.keys[1:])
         out, _ = to_rig(clip, rig)
         dst = Path(out_dir) / Path(rel).with_suffix(".bvh")
+        if kind == "file" and dst.exists() and dst.resolve() == Path(where).resolve():
+            return rel, 0, f"{dst}: the output would overwrite this input file; choose another output folder", False
         dst.parent.mkdir(parents=True, exist_ok=True)
         write_bvh(out, dst)
         return rel, out.num_frames, None, dropped
@@ -135,6 +137,8 @@ def convert_dataset(src, out_dir, rig: str | None = "lafan1", workers: int | Non
     src, out_dir = Path(src), Path(out_dir)
     if not src.exists():
         raise UsdInbetweenError(f"{src}: no such file or folder")
+    if src.is_dir() and out_dir.exists() and out_dir.resolve() == src.resolve():
+        raise UsdInbetweenError(f"{out_dir}: the output folder is the input folder; its BVH files would be overwritten")
     items = _members(src)
     if not items:
         raise UsdInbetweenError(f"{src}: no .bvh files (or .tar.xz archives of them) found")
