@@ -225,15 +225,12 @@ def cmd_transition(a) -> int:
     meta = {k: v for k, v in A.meta.items() if k not in ("animation", "animation_name", "animation_path", "inbetween")}
     joined = Clip(sk, quat.unroll(rot), pos, fps=la.fps, keys=keys, name=name, source=str(pa), meta=meta)
     filled, rep = Inbetweener(a.model).fill(joined, sigma=a.sigma, seed=a.seed, blend=not a.no_blend, foot_ik=not a.no_foot_ik)
-    original = joined if rm is None else Clip(A.skeleton, np.concatenate([A.rotations, np.repeat(A.rotations[-1:], n, 0), B.rotations]),
-                                              np.concatenate([A.positions, np.repeat(A.positions[-1:], n, 0), B.positions]),
+    # on the source rig, B as it is joined: moved to continue A (carried back from LaFAN1), or as authored
+    b_src = B if (rm is None or a.no_align) else rm.from_lafan1(lb, like=B)
+    original = joined if rm is None else Clip(A.skeleton, np.concatenate([A.rotations, np.repeat(A.rotations[-1:], n, 0), b_src.rotations]),
+                                              np.concatenate([A.positions, np.repeat(A.positions[-1:], n, 0), b_src.positions]),
                                               fps=A.fps, keys=keys, name=joined.name, source=str(pa), meta=meta)
     out = _back(filled, rm, original)
-    if rm is not None and not a.no_align:
-        # B's frames were moved to continue A: carry the moved root back as well
-        moved = rm.from_lafan1(lb, like=B)
-        out.rotations[len(A) + n:] = moved.rotations
-        out.positions[len(A) + n:] = moved.positions
     if a.only_transition:
         out = out.slice(len(A) - 1, len(A) + n + 1)
     out.meta = {**out.meta, **meta}

@@ -41,3 +41,18 @@ def test_dataset_conversion_drops_the_tpose_and_never_writes_into_its_input(tmp_
     assert read_bvh(tmp_path / "out" / "01_01.bvh").num_frames == c.num_frames
     assert main(["convert-dataset", str(src), str(tmp_path / "keep"), "--workers", "1", "--keep-first-frame"]) == 0
     assert read_bvh(tmp_path / "keep" / "01_01.bvh").num_frames == c.num_frames + 1
+
+
+def test_transition_on_an_engine_rig_with_alignment(tmp_path, capsys):
+    """B moved to continue A on a UE5-style glTF: the output check compares with the moved B
+    (it used to compare with B as authored and refuse every aligned transition on a rig)."""
+    from usdinbetween.interchange import formats
+    from usdinbetween.interchange.kinematics import clip_fk
+    out = tmp_path / "t.glb"
+    assert main(["transition", "samples/stage.glb", "samples/stage.glb", "--frames", "20", "-o", str(out)]) == 0, \
+        capsys.readouterr().err
+    names, _ = formats.list_animations(out)
+    assert any("_to_" in n for n in names), names                      # the transition, beside the file's own clip
+    clip = formats.read_clip(out, animation=next(n for n in names if "_to_" in n))
+    hips = clip_fk(clip)[1][:, 0]
+    assert np.linalg.norm(np.diff(hips, axis=0), axis=-1).max() < 30.0          # cm per frame: no jump at the joins
