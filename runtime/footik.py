@@ -87,6 +87,25 @@ def _lpos(root, offsets, T):
     return lpos
 
 
+PLANTED_SPEED_CM = 1.0       # horizontal cm/frame below which a low foot is held (30 fps: 30 cm/s)
+PLANTED_HEIGHT_CM = 3.0      # within this of the joint's lowest height in the window
+
+
+def planted(gpos, speed_cm: float = PLANTED_SPEED_CM, height_cm: float = PLANTED_HEIGHT_CM) -> np.ndarray:
+    """(T, 4) contacts of the motion itself: a contact joint [LeftFoot, LeftToe, RightFoot,
+    RightToe] near its lowest height in the window that moves slower than ``speed_cm``
+    per frame horizontally: a foot that should be planted but slides. The foot lock holds
+    these as well as the model's predicted contacts, so a model that predicts too few
+    contacts (or none, on motion unlike its training data) still gets planted feet."""
+    p = np.asarray(gpos, dtype=np.float64)[:, list(CONTACT_JOINTS)]
+    if len(p) < 2:
+        return np.zeros(p.shape[:-1])
+    v = np.linalg.norm(np.diff(p[..., [0, 2]], axis=0), axis=-1)
+    v = np.concatenate([v[:1], v], axis=0)                               # frame t: motion from t-1
+    low = p[..., 1] <= p[..., 1].min(axis=0, keepdims=True) + height_cm
+    return ((v < speed_cm) & low).astype(np.float64)
+
+
 def foot_sliding(gpos, contacts, threshold: float = THRESHOLD, frames=None) -> float:
     """Mean horizontal (XZ) displacement in cm, from the previous frame, of the contact
     joints [LeftFoot, LeftToe, RightFoot, RightToe] over the frames where each is in

@@ -294,10 +294,12 @@ class Inbetweener:
                            junction_pos_cm_unblended=float(dp0[-1]), junction_rot_deg_unblended=float(dr0[-1]),
                            typical_pos_cm=float(np.median(dp0[:-1])), typical_rot_deg=float(np.median(dr0[:-1])),
                            arrival_pos_cm=ap, arrival_rot_deg=ar, blended=bool(blend), model_frames=n)
-            # contacts over the window: the model's where it predicted them, else from foot speeds
-            w_con = contacts_from_positions(global_positions(w_rot, w_pos, parents))
+            # contacts over the window: the model's where it predicted them, else from foot speeds;
+            # on generated frames also the feet that are low and nearly still (footik.planted)
+            w_gpos = global_positions(w_rot, w_pos, parents)
+            w_con = contacts_from_positions(w_gpos)
             w_con[:c][predicted[near]] = cc[predicted[near]]
-            w_con[gen] = g_con
+            w_con[gen] = np.maximum(g_con, footik.planted(w_gpos)[gen])
             if foot_ik:
                 editable = np.zeros(len(w_rot), dtype=bool)
                 editable[gen] = True

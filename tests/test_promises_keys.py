@@ -268,7 +268,7 @@ def test_foot_lock_changes_the_output_and_reduces_sliding(tmp_path, model):
     without, _ = ib.fill(clip, foot_ik=False)
     gap = ~keys
     assert rot_diff(with_ik.rotations[gap], without.rotations[gap]) > 1e-3
-    # contacts as the model predicts them, from its own steps (stepper outputs) ...
+    # contacts as the in-betweener holds them: the model's predictions, from its own steps (stepper outputs) ...
     st = ib.stepper
     cons = np.zeros((160, 4), bool)
     k = np.flatnonzero(keys)
@@ -279,6 +279,9 @@ def test_foot_lock_changes_the_output_and_reduces_sliding(tmp_path, model):
                          clip.positions[b, 0], b - a - 1)
             _, _, c = st.generate(h)
             cons[a + 1:b] = np.asarray(c) > 0.5
+    # ... or held by the in-betweener because they are low and nearly still (footik.planted)
+    from usdinbetween.runtime import footik
+    cons |= footik.planted(clip_fk(without)[1]) > 0.5
     # ... and the foot and toe joints' motion during those contacts, by plain FK
     feet = [clip.skeleton.index(n) for n in ("LeftFoot", "LeftToe", "RightFoot", "RightToe")]
 
