@@ -9,13 +9,12 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from usdinbetween.interchange import quat
-from usdinbetween.interchange.bvh import write_bvh
 from usdinbetween.interchange.errors import InputError
 from usdinbetween.interchange.skeleton import lafan1
 from usdinbetween.train import baselines, loop, splits
 from usdinbetween.train.model import Generator, ModelConfig
 
-from test_train import walk
+from test_train import dataset, train as _train  # noqa: F401  (the same tiny data set and run helper)
 
 
 def _motion(B=3, F=26, seed=0):
@@ -90,19 +89,6 @@ def test_symlinked_data_sets_are_found(tmp_path):
     (both / "cmu").symlink_to(real)
     (both / "loop").symlink_to(both)           # a cycle must not hang
     assert [p.name for p in splits.find_bvh(both)] == ["01_01.bvh"]
-
-
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    d = tmp_path_factory.mktemp("bandai-lafan1")
-    for i, style in enumerate(["active", "elderly", "normal", "youthful"]):
-        write_bvh(walk(120, i), d / f"dataset-2_walk_{style}_00{i}.bvh")
-    return d
-
-
-def _train(dataset, run, *extra):
-    return loop.main(["--data", str(dataset), "--split", "bandai", "--run", str(run), "--cache", str(run.parent / "cache"),
-                      "--hidden", "32", "--log-every", "2", "--threads", "1", *extra])
 
 
 def test_delta_inplace_bf16_run_trains_and_refuses_changed_resume(dataset, tmp_path):
