@@ -104,8 +104,9 @@ def _check_content(path: Path, fam: str) -> None:
         raise InputError(f"{path}: the extension says {ext} but {describe_content(head)}; check the file or rename it")
 
 
-def read_clip(path, **opts) -> Clip:
-    """Read a clip from a .bvh, .usd/.usda/.usdc/.usdz or .gltf/.glb file."""
+def _readable(path) -> tuple[Path, str]:
+    """The path and format family of an input file that exists and whose content fits its
+    extension; InputError otherwise."""
     p = Path(path)
     fam = family(p)
     if fam is None:
@@ -114,6 +115,12 @@ def read_clip(path, **opts) -> Clip:
     if not p.is_file():
         raise InputError(f"{path}: no such file")
     _check_content(p, fam)
+    return p, fam
+
+
+def read_clip(path, **opts) -> Clip:
+    """Read a clip from a .bvh, .usd/.usda/.usdc/.usdz or .gltf/.glb file."""
+    p, fam = _readable(path)
     if fam == "bvh":
         from .bvh import read_bvh
         animation = opts.pop("animation", None)
@@ -132,14 +139,7 @@ def list_animations(path) -> tuple[list[str], int | None]:
     """The names of the animations in a file, and the index of the one read by default
     (glTF: the first; USD: the SkelAnimation bound to the Skeleton, None when none is;
     BVH: the file's one clip, named after the file)."""
-    p = Path(path)
-    fam = family(p)
-    if fam is None:
-        raise InputError(f"{path}: unsupported file type {p.suffix or '(no extension)'!r}; "
-                         f"expected one of {', '.join(READ_EXTENSIONS)}")
-    if not p.is_file():
-        raise InputError(f"{path}: no such file")
-    _check_content(p, fam)
+    p, fam = _readable(path)
     if fam == "bvh":
         return [p.stem], 0
     if fam == "usd":

@@ -24,6 +24,7 @@ says what was done).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import json
 import os
@@ -202,14 +203,15 @@ def check_portable(m, what: str = "model") -> None:
     onnx.checker.check_model(m, full_check=True)
 
 
-def _write_model(m, path) -> None:
-    """Save ``m`` to ``path`` through a temporary file in the same folder (nothing half-written)."""
-    import onnx
+@contextlib.contextmanager
+def _temp_onnx(path):
+    """A temporary ``.onnx`` file beside ``path``, renamed onto it (with the umask's
+    permissions) when the block succeeds and removed when it fails: nothing half-written."""
     path = Path(path)
     fd, tmp = tempfile.mkstemp(suffix=".onnx", dir=path.parent if str(path.parent) else ".")
     os.close(fd)
     try:
-        onnx.save(m, tmp)
+        yield tmp
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
@@ -218,6 +220,13 @@ def _write_model(m, path) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _write_model(m, path) -> None:
+    """Save ``m`` to ``path`` through a temporary file in the same folder (nothing half-written)."""
+    import onnx
+    with _temp_onnx(path) as tmp:
+        onnx.save(m, tmp)
 
 
 def _set_meta(m, meta: dict) -> None:
@@ -330,9 +339,7 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bo
             torch.full((B,), 10.0), torch.zeros(B, 2 * gen.cfg.emb), torch.zeros(B, H), torch.zeros(B, H))
     dyn = {n: {0: "batch"} for n in INPUTS + OUTPUTS}
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(suffix=".onnx", dir=path.parent if str(path.parent) else ".")
-    os.close(fd)
-    try:
+    with _temp_onnx(path) as tmp:
         with torch.no_grad():
             torch.onnx.export(StepModule(gen), args, tmp, input_names=INPUTS, output_names=OUTPUTS,
                               dynamic_axes=dyn, opset_version=opset, dynamo=False)
@@ -349,14 +356,6 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bo
         onnx.save(m, tmp)
         if int8_lstm:
             quantize_lstm(tmp, tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def main(argv=None) -> int:
