@@ -41,3 +41,24 @@ def foot_contacts(gpos: np.ndarray, joints=None, velfactor: float = VELFACTOR) -
         return np.zeros(p.shape[:-1], dtype=bool)
     c = np.sum((p[..., 1:, :, :] - p[..., :-1, :, :]) ** 2, axis=-1) < velfactor
     return np.concatenate([c, c[..., -1:, :]], axis=-2)
+
+
+def smooth_below(x, lo: float, hi: float) -> np.ndarray:
+    """1 at or below ``lo``, 0 at or above ``hi``, smoothstep between: a threshold that a
+    rounding error cannot flip (a small change of the input gives a small change out)."""
+    u = np.clip((hi - np.asarray(x, dtype=np.float64)) / (hi - lo), 0.0, 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+def soft_foot_contacts(gpos: np.ndarray, joints=None, velfactor: float = VELFACTOR, band: float = 0.5) -> np.ndarray:
+    """:func:`foot_contacts` with a soft edge, floats (..., T, 4) in 0..1: 1 below
+    ``(1 - band) * velfactor``, 0 above ``(1 + band) * velfactor``, 0.5 at the rule's own
+    threshold. For the runtime, whose contacts feed the generator and the foot lock: a foot
+    moving at just the threshold speed must not switch them on or off by a rounding error."""
+    joints = lafan1_contact_joints() if joints is None else list(joints)
+    p = np.asarray(gpos, dtype=np.float64)[..., joints, :]
+    if p.shape[-3] < 2:
+        return np.zeros(p.shape[:-1])
+    d2 = np.sum((p[..., 1:, :, :] - p[..., :-1, :, :]) ** 2, axis=-1)
+    c = smooth_below(d2, (1 - band) * velfactor, (1 + band) * velfactor)
+    return np.concatenate([c, c[..., -1:, :]], axis=-2)

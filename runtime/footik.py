@@ -6,6 +6,10 @@ learned transition usually lets it drift a little ("foot sliding"). :func:`lock_
 
 - for each run of contact frames of a foot joint, the joint is locked at its position on
   the first frame of the run (the anchor);
+- every decision is soft (:func:`~usdinbetween.interchange.features.smooth_below`): a contact probability near the threshold, or a
+  foot near the speed or height limit of :func:`planted`, holds its joint partly, so a tiny
+  change of the input (float32 keys from another tool, a key nudged by a millimetre) gives a
+  tiny change of the output, never a foot that jumps because a threshold flipped;
 - the leg (UpLeg - Leg - Foot) is solved with the analytic two-bone IK of Daniel Holden's
   "Simple Two Joint IK", which keeps the knee in its plane: the knee only bends or
   straightens in the plane of hip, knee and foot, and the whole leg then swings the foot
@@ -23,6 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from usdinbetween.interchange import quat
+from usdinbetween.interchange.features import smooth_below
 
 # (UpLeg, Leg, Foot, Toe) joints and (foot, toe) contact channels of each leg
 LEGS = (((1, 2, 3, 4), (0, 1)), ((5, 6, 7, 8), (2, 3)))
@@ -89,21 +94,31 @@ def _lpos(root, offsets, T):
 
 PLANTED_SPEED_CM = 1.0       # horizontal cm/frame below which a low foot is held (30 fps: 30 cm/s)
 PLANTED_HEIGHT_CM = 3.0      # within this of the joint's lowest height in the window
+SOFT = 0.25                  # the planted weight ramps from 1 to 0 between (1 - SOFT) and (1 + SOFT) of each limit
+CONTACT_BAND = 0.25          # a contact probability counts fully above threshold + band, not at all below - band
+
+
+def contact_strength(contacts, threshold: float = THRESHOLD) -> np.ndarray:
+    """How firmly (0..1) each contact probability holds its joint: 0 below ``threshold -
+    CONTACT_BAND``, 1 above ``threshold + CONTACT_BAND`` (labels 0 / 1 stay 0 / 1)."""
+    return 1.0 - smooth_below(contacts, threshold - CONTACT_BAND, threshold + CONTACT_BAND)
 
 
 def planted(gpos, speed_cm: float = PLANTED_SPEED_CM, height_cm: float = PLANTED_HEIGHT_CM) -> np.ndarray:
-    """(T, 4) contacts of the motion itself: a contact joint [LeftFoot, LeftToe, RightFoot,
-    RightToe] near its lowest height in the window that moves slower than ``speed_cm``
-    per frame horizontally: a foot that should be planted but slides. The foot lock holds
-    these as well as the model's predicted contacts, so a model that predicts too few
-    contacts (or none, on motion unlike its training data) still gets planted feet."""
+    """(T, 4) contacts of the motion itself, 0..1: a contact joint [LeftFoot, LeftToe,
+    RightFoot, RightToe] near its lowest height in the window that moves slower than
+    ``speed_cm`` per frame horizontally: a foot that should be planted but slides. The foot
+    lock holds these as well as the model's predicted contacts, so a model that predicts too
+    few contacts (or none, on motion unlike its training data) still gets planted feet. Both
+    limits are soft (:data:`SOFT`): a foot just at a limit is half held."""
     p = np.asarray(gpos, dtype=np.float64)[:, list(CONTACT_JOINTS)]
     if len(p) < 2:
         return np.zeros(p.shape[:-1])
     v = np.linalg.norm(np.diff(p[..., [0, 2]], axis=0), axis=-1)
     v = np.concatenate([v[:1], v], axis=0)                               # frame t: motion from t-1
-    low = p[..., 1] <= p[..., 1].min(axis=0, keepdims=True) + height_cm
-    return ((v < speed_cm) & low).astype(np.float64)
+    h = p[..., 1] - p[..., 1].min(axis=0, keepdims=True)
+    return (smooth_below(v, speed_cm * (1 - SOFT), speed_cm * (1 + SOFT))
+            * smooth_below(h, height_cm * (1 - SOFT), height_cm * (1 + SOFT)))
 
 
 def foot_sliding(gpos, contacts, threshold: float = THRESHOLD, frames=None) -> float:
@@ -121,46 +136,46 @@ def foot_sliding(gpos, contacts, threshold: float = THRESHOLD, frames=None) -> f
     return float(d[m].mean()) if m.any() else 0.0
 
 
-def _runs(mask):
-    """(start, stop) of the runs of True."""
-    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
-    e = np.flatnonzero(m[1:] != m[:-1])
-    return list(zip(e[::2], e[1::2]))
+def _weights_and_anchors(strength, pos, editable, blend: int):
+    """Per-frame lock weight (T,) and anchor position (T, 3) of one joint from its contact
+    ``strength`` (T,) in 0..1. Both change continuously with the strength and the motion:
 
-
-def _weights_and_anchors(mask, pos, editable, blend: int):
-    """Per-frame lock weight (T,) and anchor position (T, 3) of one joint: 1 inside
-    contact runs, fading to 0 over ``blend`` frames outside them and towards frames that
-    may not be edited; the anchor of a frame is the position at the start of its (nearest)
-    run. A frame that may not be edited inside a run ends the lock before it and starts a
-    new one at its own position."""
-    T = len(mask)
-    w = np.zeros(T)
-    anchor = np.array(pos, dtype=np.float64, copy=True)
-    best = np.full(T, np.inf)
+    - weight: the strength dilated over ``blend`` frames with a linear fade (1 inside a
+      contact, fading to 0 over ``blend`` frames after and before it), and fading to 0
+      towards frames that may not be edited (authored keys);
+    - anchor: where the joint is held. It is carried from frame to frame as firmly as the
+      strongest contact of the last ``blend + 1`` frames, and otherwise follows the joint:
+      a contact run holds the joint where it was on the run's first frame, keeps holding it
+      through the fade after the run, and lets go smoothly as the strength drops; the frames
+      just before a run lean towards the run's anchor. A frame that may not be edited starts
+      a new hold at its own position."""
+    s = np.clip(np.asarray(strength, dtype=np.float64), 0.0, 1.0)
+    pos = np.asarray(pos, dtype=np.float64)
+    T = len(s)
     idx = np.arange(T)
-    runs = _runs(mask)
-    if editable is not None:   # a fixed frame (a key) inside a run starts a new lock at its own position
-        fixed = set(np.flatnonzero(~np.asarray(editable, dtype=bool)).tolist())
-        split = []
-        for a, b in runs:
-            cuts = [a] + [k for k in range(a + 1, b) if k in fixed] + [b]
-            split += list(zip(cuts[:-1], cuts[1:]))
-        runs = split
-    for a, b in runs:
-        d = np.where(idx < a, a - idx, np.where(idx >= b, idx - (b - 1), 0))
-        wr = np.clip(1.0 - d / (blend + 1.0), 0.0, 1.0)
-        closer = (d < best) & (wr > 0)
-        anchor[closer] = pos[a]
-        best = np.where(closer, d, best)
-        w = np.maximum(w, wr)
-    if editable is not None:
-        ed = np.asarray(editable, dtype=bool)
-        fixed = np.flatnonzero(~ed)
-        if len(fixed):
-            dk = np.min(np.abs(idx[:, None] - fixed[None, :]), axis=1)
-            w = np.minimum(w, np.clip(dk / (blend + 1.0), 0.0, 1.0))
-        w = np.where(ed, w, 0.0)
+    d = np.abs(idx[:, None] - idx[None, :])
+    w = (s[None, :] * np.clip(1.0 - d / (blend + 1.0), 0.0, 1.0)).max(axis=1) if T else np.zeros(0)
+    ed = np.ones(T, dtype=bool) if editable is None else np.asarray(editable, dtype=bool)
+    # forward: carried as firmly as the strongest contact of the last blend + 1 frames
+    held = np.zeros(T)
+    fwd = pos.copy()
+    for t in range(1, T):
+        if ed[t]:
+            held[t] = s[max(0, t - blend - 1):t].max()
+            fwd[t] = held[t] * fwd[t - 1] + (1.0 - held[t]) * pos[t]
+        else:
+            held[t] = 1.0                              # a fixed frame: held at its own position
+    # backward, where the past holds nothing: the frames before a contact lean towards
+    # where it will hold the joint (the lock fades in)
+    anchor = fwd.copy()
+    for t in range(T - 2, -1, -1):
+        nxt = s[t + 1:t + blend + 2].max() * (1.0 - held[t])
+        anchor[t] = nxt * anchor[t + 1] + (1.0 - nxt) * fwd[t]
+    fixed = np.flatnonzero(~ed)
+    if len(fixed):
+        dk = np.min(np.abs(idx[:, None] - fixed[None, :]), axis=1)
+        w = np.minimum(w, np.clip(dk / (blend + 1.0), 0.0, 1.0))
+    w = np.where(ed, w, 0.0)
     return w, anchor
 
 
@@ -219,9 +234,10 @@ def lock_feet(rot, root, contacts, offsets, parents, editable=None, threshold: f
     lpos = _lpos(root, offsets, T)
     gpos0 = global_positions(rot, lpos, parents)
     touched = np.zeros(T, dtype=bool)
+    strength = contact_strength(contacts, threshold)
     for (hip, knee, foot, toe), (cf, ct) in LEGS:
-        wf, af = _weights_and_anchors(contacts[:, cf] > threshold, gpos0[:, foot], editable, blend)
-        wt, at = _weights_and_anchors(contacts[:, ct] > threshold, gpos0[:, toe], editable, blend)
+        wf, af = _weights_and_anchors(strength[:, cf], gpos0[:, foot], editable, blend)
+        wt, at = _weights_and_anchors(strength[:, ct], gpos0[:, toe], editable, blend)
         act = (wf > 0) | (wt > 0)
         if not act.any():
             continue
@@ -229,24 +245,26 @@ def lock_feet(rot, root, contacts, offsets, parents, editable=None, threshold: f
         touched[f] = True
         r, lp = rot[f], lpos[f]
         gpos = global_positions(r, lp, parents)
-        target = gpos[:, foot] + wf[f, None] * (af[f] - gpos[:, foot])
-        toe_only = (wf[f] <= 0) & (wt[f] > 0)
-        target = np.where(toe_only[:, None], gpos[:, foot] + wt[f, None] * (at[f] - gpos[:, toe]), target)
+        wf_, wt_ = wf[f, None], wt[f, None]
+        # the foot towards its anchor; where the toe is held more firmly than the foot, the leg
+        # also carries the toe towards its anchor by the difference
+        target = (gpos[:, foot] + wf_ * (af[f] - gpos[:, foot])
+                  + np.maximum(wt_ - wf_, 0.0) * (at[f] - gpos[:, toe]))
         foot_g = global_rotation(r, parents, foot)
         a_lr, b_lr = two_bone_ik(gpos[:, hip], gpos[:, knee], gpos[:, foot], target,
                                  global_rotation(r, parents, hip), global_rotation(r, parents, knee),
                                  r[:, hip], r[:, knee])
         r[:, hip], r[:, knee] = a_lr, b_lr
-        # keep the foot's global orientation, then turn it so a locked toe stays put
+        # keep the foot's global orientation, then turn it so a held toe stays put
         knee_g = global_rotation(r, parents, knee)
         r[:, foot] = quat.mul(quat.inv(knee_g), foot_g)
-        both = (wt[f] > 0) & (wf[f] > 0)
-        if both.any():
-            gpos = global_positions(r[both], lp[both], parents)
+        held = wt[f] > 0
+        if held.any():
+            gpos = global_positions(r[held], lp[held], parents)
             cur = gpos[:, toe] - gpos[:, foot]
-            want = gpos[:, toe] + wt[f][both, None] * (at[f][both] - gpos[:, toe]) - gpos[:, foot]
-            g = quat.mul(quat.between(cur, want), foot_g[both])
-            r[both, foot] = quat.mul(quat.inv(knee_g[both]), g)
+            want = gpos[:, toe] + wt[f][held, None] * (at[f][held] - gpos[:, toe]) - gpos[:, foot]
+            g = quat.mul(quat.between(cur, want), foot_g[held])
+            r[held, foot] = quat.mul(quat.inv(knee_g[held]), g)
         rot[f] = r
     rot[touched] = quat.normalize(rot[touched])
     return rot

@@ -42,7 +42,7 @@ import numpy as np
 
 from usdinbetween.interchange import quat
 from usdinbetween.interchange.errors import InputError, ModelError, UsdInbetweenError
-from usdinbetween.interchange.features import VELFACTOR, foot_contacts
+from usdinbetween.interchange.features import VELFACTOR, soft_foot_contacts
 from usdinbetween.interchange.skeleton import Skeleton, lafan1
 
 from . import canonical
@@ -136,8 +136,10 @@ def _shape(a, what: str, shape: tuple) -> np.ndarray:
 
 def contacts_from_positions(gpos: np.ndarray, velfactor: float = VELFACTOR) -> np.ndarray:
     """The training contact rule (:func:`usdinbetween.interchange.features.foot_contacts`)
-    as float model inputs (..., T, 4)."""
-    return foot_contacts(gpos, velfactor=velfactor).astype(np.float64)
+    as float model inputs (..., T, 4), with a soft edge around its threshold
+    (:func:`~usdinbetween.interchange.features.soft_foot_contacts`): 0 or 1 as in training
+    except for a foot moving at about the threshold speed."""
+    return soft_foot_contacts(gpos, velfactor=velfactor)
 
 
 # --------------------------------------------------------------------- the handle

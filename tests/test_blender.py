@@ -87,9 +87,15 @@ def scenario_install(out, zip_path):
     out.update(result=sorted(r), has_fill=hasattr(bpy.ops.usdinbetween, "fill"), usdinbetween=usdinbetween.__file__)
 
 
-def scenario_sample(out, glb):
+def scenario_sample(out, glb, model=""):
     bpy = _bl_setup(30)
     obj = _bl_import_glb(bpy, glb)
+    # the shipped default (int8 LSTM) first, as a user runs it; then everything with ``model``
+    out["fill_default"] = _bl_run(bpy, "fill", replace=False)
+    out["world_default"] = _bl_world(bpy, obj, range(0, 221))
+    bpy.data.actions.remove(obj.animation_data.action)
+    obj.animation_data.action = next(a for a in bpy.data.actions if not a.name.endswith(".inbetween"))
+    bpy.context.scene.usdinbetween.model = model
     src = obj.animation_data.action
     src_name = src.name
     before = _bl_keys(src, obj)
@@ -350,6 +356,12 @@ pytestmark = [pytest.mark.slow, pytest.mark.skipif(_WHY is not None, reason=_WHY
 
 
 MIXAMO_KEYS = list(range(0, 8)) + [32, 56, 80, 96]
+# The parity checks to 1e-3 of body height run the default model's float32 twin: the int8
+# LSTM quantises its inputs dynamically (the scale of each step's int8 rounding follows the
+# input), so the float32 rounding of Blender's F-curves against the glTF file changes its
+# output by ~0.01 cm, and the foot lock can carry that to a few millimetres. The int8 model
+# itself is compared too, to 1 % of body height.
+PORTABLE = REPO / "runtime" / "models" / "default-portable.onnx"
 
 
 @pytest.fixture(scope="module")
@@ -381,7 +393,7 @@ def blender(tmp_path_factory, inputs):
     assert r.returncode == 0, r.stderr[-2000:]
     zips = list((root / "dist").glob("usdinbetween_blender-*.zip"))
     assert len(zips) == 1
-    runs = [("sample", "sample", {"glb": str(inputs["glb"])}),
+    runs = [("sample", "sample", {"glb": str(inputs["glb"]), "model": str(PORTABLE)}),
             ("transition", "transition_noalign", {"a_glb": str(inputs["a"]), "b_glb": str(inputs["b"]), "frames": 20,
                                                   "align": False}),
             ("transition", "transition_align", {"a_glb": str(inputs["a"]), "b_glb": str(inputs["b"]), "frames": 20,
@@ -429,13 +441,20 @@ def _height(gp):
 def test_fill_matches_the_command_line_and_keeps_the_keys(blender, tmp_path):
     glb = REPO / "samples" / "stage.glb"
     d = blender("sample")
+    assert d["fill_default"] == [["FINISHED"], []]
+    out = tmp_path / "cli_default.glb"
+    _cli(glb, "-o", out)                                      # the shipped int8 default on both sides
+    gp, clip = _world_of(out, d["bones"])
+    h = _height(gp)
+    err = np.linalg.norm(np.array(d["world_default"]) - gp, axis=-1)
+    assert err.max() < 1e-2 * h and np.median(err) < 1e-3 * h, (err.max(), np.median(err))
     assert d["fill"] == [["FINISHED"], []]
     assert d["src_unchanged"] and d["new_action"].endswith(".inbetween")
     assert d["key_frames"] == list(range(10)) + [40, 70, 100, 130, 160, 190, 220]
     assert d["new_frames"] == list(range(221))              # every gap filled, every frame keyed
     assert d["key_value_max_diff"] < 1e-6                    # the keys untouched
     out = tmp_path / "cli.glb"
-    _cli(glb, "-o", out)
+    _cli(glb, "-o", out, "--model", PORTABLE)
     gp, clip = _world_of(out, d["bones"])
     bl = np.array(d["world"])
     h = _height(gp)
@@ -453,7 +472,7 @@ def test_fill_matches_the_command_line_and_keeps_the_keys(blender, tmp_path):
     v = np.array(d["variation_world"])
     assert np.linalg.norm(v[0] - v[1], axis=-1).max() > 0.5   # cm: sigma 0.5 gives other motion
     out_v = tmp_path / "cli_var.glb"
-    _cli(glb, "-o", out_v, "--sigma", "0.5", "--seed", "3")
+    _cli(glb, "-o", out_v, "--sigma", "0.5", "--seed", "3", "--model", PORTABLE)
     gpv, _ = _world_of(out_v, d["bones"])
     assert np.linalg.norm(v[0] - gpv[[25, 55, 85]], axis=-1).max() < 1e-3 * h
 

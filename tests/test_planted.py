@@ -18,3 +18,63 @@ def test_low_slow_feet_are_planted_fast_or_lifted_ones_are_not():
     assert p[:, 0].all() and p[:, 1].all()
     assert not p[:, 2].any()
     assert p[0, 3] == 1 and not p[1:, 3].any()
+
+
+def test_planted_is_soft_at_its_limits():
+    T = 6
+    g = np.zeros((T, 22, 3))
+    lf, lt, rf, rt = footik.CONTACT_JOINTS
+    g[:, lf, 0] = np.arange(T) * footik.PLANTED_SPEED_CM          # exactly at the speed limit: half held
+    g[:, lt, 1] = footik.PLANTED_HEIGHT_CM                          # exactly at the height limit above the
+    g[0, lt, 1] = 0.0                                               # lowest frame: half held (from frame 1)
+    g[:, rf, 0] = np.arange(T) * footik.PLANTED_SPEED_CM * (1 + footik.SOFT)   # at the upper end: free
+    p = footik.planted(g)
+    np.testing.assert_allclose(p[:, 0], 0.5)
+    np.testing.assert_allclose(p[1:, 1], 0.5)
+    np.testing.assert_allclose(p[:, 2], 0.0)
+    b = footik.CONTACT_BAND
+    np.testing.assert_allclose(footik.contact_strength(np.array([0.0, 0.5 - b, 0.5, 0.5 + b, 1.0])), [0, 0, 0.5, 1, 1])
+
+
+def _sliding_legs(T=24, speed=0.6):
+    """Bent legs, the root gliding forward: both feet slide ``speed`` cm per frame."""
+    from usdinbetween.interchange import quat
+    from usdinbetween.interchange.skeleton import lafan1
+    sk = lafan1()
+    rot = quat.identity((T, 22))
+    for hip, knee in ((1, 2), (5, 6)):
+        rot[:, hip] = quat.from_angle_axis(np.radians(20), np.array([0.0, 0.0, 1.0]))
+        rot[:, knee] = quat.from_angle_axis(np.radians(-40), np.array([0.0, 0.0, 1.0]))
+    root = np.zeros((T, 3))
+    root[:, 1] = 90
+    root[:, 0] = np.arange(T) * speed
+    return rot, root, np.asarray(sk.offsets), sk.parents
+
+
+def test_the_lock_does_not_jump_when_a_contact_crosses_its_threshold():
+    """A contact probability a hair below or above the threshold, or a key nudged by a
+    thousandth of a millimetre: the locked legs move by about as much, never by a whole
+    frame's sliding (a hard threshold here made Blender's float32 keys and the command
+    line's disagree by 1.2 cm)."""
+    rot, root, offsets, parents = _sliding_legs()
+    T = len(rot)
+    out = {}
+    for name, c in (("below", 0.5 - 1e-7), ("above", 0.5 + 1e-7)):
+        con = np.zeros((T, 4))
+        con[6:12] = 1.0
+        con[12, :] = c                     # the run's last frame: on or off?
+        con[3, :] = c                      # a lone frame before the run
+        r = footik.lock_feet(rot, root, con, offsets, parents)
+        out[name] = footik.global_positions(r, footik._lpos(root, offsets, T), parents)
+    assert np.abs(out["above"] - out["below"]).max() < 1e-4
+    # and the lock still holds: inside the run the feet stay where the run began
+    g = out["above"]
+    for j in footik.CONTACT_JOINTS:
+        np.testing.assert_allclose(g[6:12, j], np.repeat(g[6:7, j], 6, axis=0), atol=1e-6)
+    # the motion's own planted feet (footik.planted) near the speed limit: the same
+    base = footik.global_positions(rot, footik._lpos(root, offsets, T), parents)
+    held = []
+    for eps in (-1e-6, 1e-6):
+        p = footik.planted(base * (footik.PLANTED_SPEED_CM / 0.6 + eps))   # feet sliding at the limit +- eps
+        held.append(footik.lock_feet(rot, root, p, offsets, parents))
+    assert np.abs(held[0] - held[1]).max() < 1e-4
