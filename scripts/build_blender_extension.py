@@ -109,15 +109,13 @@ def build(out_dir: Path, platforms: list[str], wheel_dir: Path | None = None) ->
         wheels = Path(td) / "wheels"
         wheels.mkdir()
         project_wheel(wheels)
-        ort = md.version("onnxruntime")
         for plat in platforms:
             tags = [a for t in PLATFORMS[plat] for a in ("--platform", t)]
             args = ["download", "--no-deps", "--only-binary=:all:", "--python-version", PY, "-q", "-d", str(wheels),
                     *tags]
             if wheel_dir:
                 args += ["--find-links", str(wheel_dir)]
-            _pip(*args, f"onnxruntime=={ort}")
-            for dep in DEPS:
+            for dep in ("onnxruntime", *DEPS):     # the versions installed here, else the newest
                 _pip(*args, f"{dep}=={md.version(dep)}" if _installed(dep) else dep)
         names = sorted(p.name for p in wheels.glob("*.whl"))
         manifest = (SRC / "blender_manifest.toml").read_text()

@@ -12,8 +12,9 @@ Blender process (this file run as a script), which writes what it saw to a JSON 
 - bad input: no armature, fewer than two keys, a rig that does not map, constraints, a
   missing and a corrupt model: one clear report, the scene unchanged.
 
-Skips with a reason when ``bpy`` is not installed. ``USDINBETWEEN_BLENDER_PYTHON`` names
-another interpreter that has it (``bpy`` 5.0 needs numpy < 2).
+Runs Blender from ``.blender-venv`` (made by the README's test command: ``bpy`` 5.0 needs
+Python 3.11 and numpy < 2), or the interpreter ``USDINBETWEEN_BLENDER_PYTHON`` names, or this
+one; skips with a reason when none of them has ``bpy``.
 """
 from __future__ import annotations
 
@@ -334,7 +335,9 @@ if __name__ == "__main__":
 import numpy as np   # noqa: E402
 import pytest        # noqa: E402
 
-BLENDER_PY = os.environ.get("USDINBETWEEN_BLENDER_PYTHON") or sys.executable
+_VENV_PY = REPO / ".blender-venv" / "bin" / "python"      # made by the README's test command
+BLENDER_PY = str(Path(os.environ.get("USDINBETWEEN_BLENDER_PYTHON")
+                      or (_VENV_PY if _VENV_PY.exists() else sys.executable)).absolute())
 
 
 def _has_bpy() -> str | None:
@@ -345,7 +348,7 @@ def _has_bpy() -> str | None:
         return f"cannot run {BLENDER_PY}: {e}"
     if r.returncode != 0:
         last = (r.stderr.strip().splitlines() or ["?"])[-1]
-        return f"bpy is not importable by {BLENDER_PY} ({last}); pip install -e '.[blender]'"
+        return f"bpy is not importable by {BLENDER_PY} ({last}); make .blender-venv as the README's test command does"
     if int(r.stdout.strip().split(".")[0]) >= 2:
         return f"bpy 5.0 needs numpy < 2, {BLENDER_PY} has numpy {r.stdout.strip()}"
     return None
