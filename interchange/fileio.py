@@ -132,6 +132,11 @@ def _usd_walk(path: str, folder: Path | None):
             if not dep:
                 continue
             absolute = str(layer.ComputeAbsolutePath(dep))
+            if "\0" in absolute:      # no file can have this path; in sandbox mode say so, else let USD report it
+                if folder is not None:
+                    raise InputError(f"{path}: layer {layer.identifier} composes an asset path with a NUL byte "
+                                     f"(@{dep[:120]!r}@); refused")
+                continue
             target = Path(_package_file(str(absolute)))
             if folder is not None:
                 if "://" in str(absolute) or not target.is_absolute() or not _inside(target.resolve(), folder):
@@ -156,7 +161,7 @@ def check_sandbox_usd(path) -> None:
     for a in list(assets) + list(unresolved):
         a = _package_file(str(a))
         t = Path(a) if os.path.isabs(a) else Path(path).resolve().parent / a
-        if "://" in a or not _inside(t.resolve(), folder):
+        if "\0" in a or "://" in a or not _inside(t.resolve(), folder):
             raise InputError(f"{path}: the stage names asset @{a[:120]}@, outside the input's folder {folder}; "
                              f"refused in sandbox mode ({SANDBOX_ENV}=1 / --sandbox)")
 

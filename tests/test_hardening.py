@@ -78,6 +78,8 @@ def test_output_may_not_be_the_input_itself(run):
 def test_nul_byte_in_a_sublayer_path_is_one_line(run):
     # found by the long fuzz run: a NUL byte in an asset path broke the output check
     refused(run, ["usd/nul_sublayer.usda"], lambda d: ["convert", d / "usd/nul_sublayer.usda", d / "out.bvh"])
+    # ... and the sandbox check (the second long fuzz run)
+    refused(run, ["usd/nul_sublayer.usda"], lambda d: ["--sandbox", d / "usd/nul_sublayer.usda", "-o", d / "out.usd"])
 
 
 def test_input_files_lists_every_layer():
