@@ -64,6 +64,8 @@ Writing (``.usda`` or ``.usdc``/``.usd`` by extension; ``.usdz`` is refused)
 """
 from __future__ import annotations
 
+import functools
+
 import os
 import warnings
 from dataclasses import dataclass
@@ -93,6 +95,20 @@ def _pxr():
     except ImportError as e:  # pragma: no cover - usd-core is a dependency
         raise InputError(f"USD support needs usd-core (pip install usd-core): {e}") from None
     return Gf, Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
+
+
+def _utf8_refused(fn):
+    """Reading functions whose first argument is the file: a name or string in the file that
+    is not valid UTF-8 (USD hands its bytes to Python as they are) is one InputError naming
+    the file instead of a UnicodeDecodeError from deep inside the reader."""
+    @functools.wraps(fn)
+    def wrapper(path, *args, **kwargs):
+        try:
+            return fn(path, *args, **kwargs)
+        except UnicodeDecodeError as e:
+            raise InputError(f"{path}: a name or string in the file is not valid UTF-8 (byte 0x{e.object[e.start]:02x}); "
+                             f"re-export it with UTF-8 names") from None
+    return wrapper
 
 
 def _tf_message(e: Exception, replace: dict | None = None) -> str:
@@ -390,6 +406,7 @@ def _bound_animation(stage, skel_prim, path: str, animation=None):
                      f"(SkelAnimations in the stage: {listing}); pass animation=PRIM_PATH")
 
 
+@_utf8_refused
 def animation_names(path, skeleton_path=None) -> tuple[list[str], int | None]:
     """The SkelAnimation prims of a stage (their paths) and the index of the one bound to
     the Skeleton through skel:animationSource (None when there is none)."""
@@ -417,6 +434,7 @@ def _check_quats(q: np.ndarray, where: str, names, times) -> np.ndarray:
 
 # --- reading ---------------------------------------------------------------------
 
+@_utf8_refused
 def read_usd(path, skeleton_path=None, animation=None) -> Clip:
     """Read the animated UsdSkel Skeleton of a stage as a Clip (cm, Y up, w-first)."""
     _, _, Tf, Usd, _, UsdSkel, _ = _pxr()

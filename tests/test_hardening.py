@@ -82,6 +82,15 @@ def test_nul_byte_in_a_sublayer_path_is_one_line(run):
     refused(run, ["usd/nul_sublayer.usda"], lambda d: ["--sandbox", d / "usd/nul_sublayer.usda", "-o", d / "out.usd"])
 
 
+def test_non_utf8_joint_name_in_usdc_is_one_line(run):
+    # found by the 10,000-case fuzz run: a joint token with invalid UTF-8 bytes in a .usdc
+    # raised UnicodeDecodeError from the joint order (fill, info and convert all read it)
+    f = "usd/nonutf8_joint.usdc"
+    refused(run, [f], lambda d: [d / f, "-o", d / "out.bvh"], "UTF-8")
+    refused(run, [f], lambda d: ["info", d / f], "UTF-8")
+    refused(run, [f], lambda d: ["convert", d / f, d / "out.glb"], "UTF-8")
+
+
 def test_input_files_lists_every_layer():
     files = {p.name for p in fileio.input_files(HOSTILE / "usd/top.usda")}
     assert {"top.usda", "walk.usda"} <= files
