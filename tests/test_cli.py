@@ -9,6 +9,7 @@ import pytest
 
 from usdinbetween.interchange.bvh import read_bvh, write_bvh
 from usdinbetween.interchange.clip import Clip
+from usdinbetween.interchange.errors import InputError
 from usdinbetween.interchange.kinematics import clip_fk
 from usdinbetween.interchange.skeleton import lafan1
 from usdinbetween.runtime.cli import main
@@ -103,3 +104,21 @@ def test_convert_dataset_tree_and_archive(tmp_path, capsys):
 def test_console_script_runs():
     r = subprocess.run([sys.executable, "-m", "usdinbetween.runtime.cli", "info", "/no/such/file.bvh"], capture_output=True, text=True)
     assert r.returncode == 2 and "/no/such/file.bvh" in r.stderr
+
+
+# ------------------------------------------------------------------ --keys, by hand
+
+def test_parse_keys_strides_and_lists_by_hand():
+    from usdinbetween.runtime.cli import parse_keys
+    f = lambda spec, n=12: np.flatnonzero(parse_keys(spec, n, "clip.bvh")).tolist()   # noqa: E731
+    assert f("1") == list(range(12))                     # every frame a key (nothing to fill, but valid)
+    assert f("5") == [0, 5, 10, 11]                       # every 5th from 0, and the last
+    assert f("11") == [0, 11] and f("20") == [0, 11]
+    assert f(" 0-2,5,9-11 ") == [0, 1, 2, 5, 9, 10, 11]
+    assert f("0,11") == [0, 11] and f("3-3") == [3]
+    for spec, words in (("0", "neither a stride"), ("-1", "neither"), ("x", "neither"), ("0-9,", "neither"),
+                        ("5-2", "out of order"), ("0-12", "outside the clip's 12 frames"),
+                        ("0,12", "outside"), ("0-4,4", "repeats"), ("0-4,2-6", "repeats"), ("6,3", "comes before")):
+        with pytest.raises(InputError) as e:
+            parse_keys(spec, 12, "clip.bvh")
+        assert str(e.value).startswith("clip.bvh: --keys") and words in str(e.value), (spec, str(e.value))
