@@ -389,6 +389,7 @@ def campaign(n_per_family: int | None = None, minutes: float | None = None, seed
     stats = {f: {"cases": 0, "max_seconds": 0.0, "max_cpu_seconds": 0.0, "max_peak_mb": 0.0, "max_size": 0}
              for f in families}
     bad = []
+    extremes = {}
     try:
         seeds, why = w.call({"seeds": str(seed_dir)}, 300)
         if seeds is None:
@@ -414,9 +415,14 @@ def campaign(n_per_family: int | None = None, minutes: float | None = None, seed
             counts[fam][rec["outcome"]] += 1
             st = stats[fam]
             st["cases"] += 1
-            st["max_seconds"] = max(st["max_seconds"], rec.get("seconds") or 0.0)
-            st["max_cpu_seconds"] = max(st["max_cpu_seconds"], rec.get("cpu_seconds") or 0.0)
-            st["max_peak_mb"] = max(st["max_peak_mb"], rec.get("peak_mb") or 0.0)
+            for key, val in (("max_seconds", rec.get("seconds") or 0.0), ("max_cpu_seconds", rec.get("cpu_seconds") or 0.0),
+                             ("max_peak_mb", rec.get("peak_mb") or 0.0)):
+                if val > st[key]:           # the case behind each maximum, to look at (and --keep its files)
+                    st[key] = val
+                    st[key.replace("max_", "case_of_max_")] = {"id": i, "what": case["what"], "argv": case["argv"]}
+                    if keep_failures is not None and key != "max_seconds":
+                        extremes[(fam, key)] = dict(rec, outcome=key.replace("max_", "largest-"),
+                                                    files={k: v.hex() for k, v in case["files"].items()})
             st["max_size"] = max(st["max_size"], rec.get("size") or 0)
             if rec["outcome"] in BAD:
                 bad.append(rec)
@@ -428,6 +434,8 @@ def campaign(n_per_family: int | None = None, minutes: float | None = None, seed
     finally:
         w.close()
         shutil.rmtree(work, ignore_errors=True)
+        for rec in extremes.values():
+            _keep(keep_failures, rec)
     return counts, bad, stats
 
 

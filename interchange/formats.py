@@ -127,12 +127,27 @@ def read_clip(path, **opts) -> Clip:
         if animation is not None and str(animation) not in (p.stem, "0"):
             raise InputError(f"{path}: no animation named {str(animation)!r}; a BVH file holds one animation "
                              f"({p.stem!r})")
-        return read_bvh(path, **opts)
+        return _in_range(read_bvh(path, **opts), path)
     if fam == "usd":
         from .usd import read_usd
-        return read_usd(path, **opts)
+        return _in_range(read_usd(path, **opts), path)
     from .gltf import read_gltf
-    return read_gltf(path, **opts)
+    return _in_range(read_gltf(path, **opts), path)
+
+
+def _in_range(clip: Clip, path) -> Clip:
+    """Every reader's result in centimetres within the value limit, whatever the file's units
+    and scales composed into it (1e12 m in a glTF node would make an output no reader takes)."""
+    import numpy as np
+    from . import limits
+    for what, a in (("bone offset", clip.skeleton.offsets[None]), ("translation", clip.positions)):
+        bad = ~(np.abs(a) <= limits.MAX_ABS_VALUE)           # NaN too
+        if bad.any():
+            t, j, _ = np.argwhere(bad)[0]
+            where = "" if what == "bone offset" else f" on frame {t}"
+            raise InputError(f"{path}: joint {clip.skeleton.names[j][:80]!r} has a {what}{where} of "
+                             f"{float(np.abs(a[t, j]).max()):g} cm, beyond +-{limits.MAX_ABS_VALUE:g} (the limit)")
+    return clip
 
 
 def list_animations(path) -> tuple[list[str], int | None]:

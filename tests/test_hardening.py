@@ -91,6 +91,13 @@ def test_non_utf8_joint_name_in_usdc_is_one_line(run):
     refused(run, [f], lambda d: ["convert", d / f, d / "out.glb"], "UTF-8")
 
 
+def test_huge_glTF_node_translation_is_refused_not_written(run):
+    # found by the 10,000-case fuzz run: a node translation of 1.1e12 m was accepted and
+    # written to a BVH no reader takes (every reader's result is now checked in cm)
+    f = "gltf/huge_translation.glb"
+    refused(run, [f], lambda d: [d / f, "-o", d / "out.bvh"], "hand_r", "beyond")
+
+
 def test_input_files_lists_every_layer():
     files = {p.name for p in fileio.input_files(HOSTILE / "usd/top.usda")}
     assert {"top.usda", "walk.usda"} <= files
