@@ -3,6 +3,7 @@ nothing half-written, inputs never overwritten."""
 import subprocess
 import sys
 import tarfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +17,9 @@ from usdinbetween.runtime.cli import main
 
 from conftest_shared import bandai_bvh
 from rigs import mixamo_rig, random_lafan1_motion
+
+
+WALK = Path(__file__).resolve().parents[1] / "samples" / "walk_lafan1.bvh"
 
 
 def run(*args):
@@ -122,3 +126,40 @@ def test_parse_keys_strides_and_lists_by_hand():
         with pytest.raises(InputError) as e:
             parse_keys(spec, 12, "clip.bvh")
         assert str(e.value).startswith("clip.bvh: --keys") and words in str(e.value), (spec, str(e.value))
+
+
+@pytest.mark.parametrize("spec", ["0-9,11,30", "0,30"])
+def test_unmapped_joints_follow_their_keys_and_keep_their_translations(tmp_path, spec):
+    """UE5's index_01_l / _r are not on the LaFAN1 skeleton: between two keys they turn by
+    the slerp of their own key rotations (hand-computed here), not held at the reference pose;
+    their animated translation (not the bone offset) is kept on the generated frames; the keys
+    are the input's (to 1e-6)."""
+    from usdinbetween.interchange import formats, quat
+    from usdinbetween.interchange.rigmap import RigMap
+    from rigs import ue5_rig
+    from usdinbetween.runtime.cli import parse_keys
+    rng = np.random.default_rng(3)
+    rig = ue5_rig(rng)
+    rm = RigMap.build(rig, None)
+    clip = rm.from_lafan1(read_bvh(WALK).slice(0, 40))
+    fingers = [clip.skeleton.index("index_01_l"), clip.skeleton.index("index_01_r")]
+    a_rot = quat.from_angle_axis(np.radians(10.0), np.array([0.0, 0.0, 1.0]))
+    b_rot = quat.from_angle_axis(np.radians(70.0), np.array([0.0, 0.0, 1.0]))
+    clip.rotations[:, fingers] = np.where(np.arange(40)[:, None, None] < 20, a_rot, b_rot)
+    shift = np.array([0.0, 1.5, 0.0])
+    clip.positions[:, fingers] = clip.skeleton.offsets[fingers] + shift          # animated, not the offset
+    src, out = tmp_path / "ue5.glb", tmp_path / "out.glb"
+    formats.write_clip(clip, src)
+    keyed = formats.read_clip(src)                # what the file holds (float32)
+    assert run(src, "-o", out, "--keys", spec) == 0
+    got = formats.read_clip(out)
+    k = np.flatnonzero(parse_keys(spec, 40, "x"))
+    for t in (10, 12, 20, 27):
+        a, b = k[k < t].max(), k[k > t].min()
+        want = quat.slerp(keyed.rotations[a, fingers], keyed.rotations[b, fingers], (t - a) / (b - a))
+        assert np.abs(quat.mul_inv(got.rotations[t, fingers], want)[..., 1:]).max() < 1e-5, t
+        np.testing.assert_allclose(got.positions[t, fingers], keyed.positions[t, fingers], atol=1e-4)
+        assert np.abs(got.positions[t, fingers] - clip.skeleton.offsets[fingers]).max() > 1.0
+    for t in k:                            # the README's promise: 1e-6 (glTF stores float32)
+        np.testing.assert_allclose(got.rotations[t], keyed.rotations[t], atol=1e-6)
+        np.testing.assert_allclose(got.positions[t], keyed.positions[t], atol=1e-6)
