@@ -34,7 +34,7 @@ TABLE = (
     ("frames x joints per clip", f"{MAX_SAMPLES:,}"),
     ("animation duration", f"{MAX_DURATION_S / 3600:g} h"),
     ("frame rate", f"{MIN_FPS:g} to {MAX_FPS:g} fps"),
-    ("a translation or channel value", f"+-{MAX_ABS_VALUE:g} (file units)"),
+    ("a translation or channel value", f"+-{MAX_ABS_VALUE:g} (file units, and cm in the clip read)"),
     ("USD time codes and sublayer offsets", f"+-{MAX_TIME_CODE:g}; sublayer scale 0.001 to 1000"),
 )
 
