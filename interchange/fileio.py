@@ -24,6 +24,7 @@ import threading
 from pathlib import Path
 
 from .errors import InputError
+from .usdcrate import check_crate_file
 
 SANDBOX_ENV = "USDINBETWEEN_SANDBOX"
 _sandbox_flag = False
@@ -118,6 +119,7 @@ def _usd_walk(path: str, folder: Path | None):
             continue
         seen.add(p)
         files.append(Path(_package_file(p)))
+        check_crate_file(_package_file(p))        # before USD sizes buffers from the file's counts
         try:
             layer = Sdf.Layer.FindOrOpen(p)
         except Tf.ErrorException:
@@ -144,6 +146,12 @@ def _usd_walk(path: str, folder: Path | None):
                                      f"folder {folder}; refused in sandbox mode ({SANDBOX_ENV}=1 / --sandbox)")
             todo.append(str(absolute))
     return files
+
+
+def check_usd_layers(path) -> list[Path]:
+    """The layer files a USD input composes, each checked (:mod:`.usdcrate`) before USD
+    opens it; InputError for a damaged binary layer."""
+    return _usd_walk(str(path), None)
 
 
 def check_sandbox_usd(path) -> None:

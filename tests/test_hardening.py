@@ -82,13 +82,27 @@ def test_nul_byte_in_a_sublayer_path_is_one_line(run):
     refused(run, ["usd/nul_sublayer.usda"], lambda d: ["--sandbox", d / "usd/nul_sublayer.usda", "-o", d / "out.usd"])
 
 
-def test_non_utf8_joint_name_in_usdc_is_one_line(run):
-    # found by the 10,000-case fuzz run: a joint token with invalid UTF-8 bytes in a .usdc
-    # raised UnicodeDecodeError from the joint order (fill, info and convert all read it)
-    f = "usd/nonutf8_joint.usdc"
-    refused(run, [f], lambda d: [d / f, "-o", d / "out.bvh"], "UTF-8")
-    refused(run, [f], lambda d: ["info", d / f], "UTF-8")
-    refused(run, [f], lambda d: ["convert", d / f, d / "out.glb"], "UTF-8")
+def test_damaged_usdc_is_one_line_before_usd_reads_it(run):
+    # found by the 10,000-case fuzz runs: a bit flip in a .usdc's TOKENS section made USD
+    # hand Python a joint token of invalid UTF-8 (UnicodeDecodeError); another made the table
+    # of contents claim 57 million sections, and USD allocated 1.8 GB for a 25 KB file
+    for f in ("usd/nonutf8_joint.usdc", "usd/toc_sections.usdc"):
+        refused(run, [f], lambda d: [d / f, "-o", d / "out.bvh"], "damaged USD binary")
+        refused(run, [f], lambda d: ["info", d / f], "damaged USD binary")
+        refused(run, [f], lambda d: ["convert", d / f, d / "out.glb"], "damaged USD binary")
+
+
+def test_a_non_utf8_name_from_usd_is_one_line():
+    # what USD hands over as it is: a reader raising UnicodeDecodeError (a name whose bytes
+    # are not UTF-8) ends as one InputError naming the file
+    from usdinbetween.interchange import usd
+
+    @usd._utf8_refused
+    def reader(path):
+        return b"joint_\xe7".decode("utf-8")
+
+    with pytest.raises(InputError, match=r"^rig\.usdc: a name or string in the file is not valid UTF-8 \(byte 0xe7\)"):
+        reader("rig.usdc")
 
 
 def test_huge_glTF_node_translation_is_refused_not_written(run):
