@@ -36,19 +36,12 @@ def test_planted_is_soft_at_its_limits():
     np.testing.assert_allclose(footik.contact_strength(np.array([0.0, 0.5 - b, 0.5, 0.5 + b, 1.0])), [0, 0, 0.5, 1, 1])
 
 
-def _sliding_legs(T=24, speed=0.6):
-    """Bent legs, the root gliding forward: both feet slide ``speed`` cm per frame."""
-    from usdinbetween.interchange import quat
-    from usdinbetween.interchange.skeleton import lafan1
-    sk = lafan1()
-    rot = quat.identity((T, 22))
-    for hip, knee in ((1, 2), (5, 6)):
-        rot[:, hip] = quat.from_angle_axis(np.radians(20), np.array([0.0, 0.0, 1.0]))
-        rot[:, knee] = quat.from_angle_axis(np.radians(-40), np.array([0.0, 0.0, 1.0]))
-    root = np.zeros((T, 3))
-    root[:, 1] = 90
-    root[:, 0] = np.arange(T) * speed
-    return rot, root, np.asarray(sk.offsets), sk.parents
+def _sliding_legs():
+    """Bent legs, the root gliding forward: both feet slide 0.6 cm per frame (the foot IK
+    tests' clip)."""
+    from test_inbetween import _sliding_clip
+    clip, _ = _sliding_clip()
+    return clip.rotations, clip.root_positions, clip.positions, clip.skeleton.parents
 
 
 def test_the_lock_does_not_jump_when_a_contact_crosses_its_threshold():
