@@ -157,3 +157,28 @@ def test_root_scaled_by_leg_length():
     _, prig = clip_fk(on_rig)
     travel_r = np.linalg.norm(prig[-1, 0] - prig[0, 0])
     assert travel_r == pytest.approx(travel_l * 0.9, rel=0.02)
+
+
+def test_body_frame_by_hand():
+    """The body frame of a standing pose: head above the hips, left hip on +X. It maps the
+    pose's up (hips -> head) exactly onto +Y and its hip axis into the XY plane with x > 0,
+    whatever the pose's place in the world or a tilted pelvis (left hip 6 cm higher)."""
+    from usdinbetween.interchange import quat
+    from usdinbetween.interchange.rigmap.reference import body_frame
+    g = np.zeros((4, 3))
+    g[0] = [0.0, 95.0, 0.0]           # hips
+    g[1] = [0.0, 165.0, 0.0]          # head
+    g[2] = [10.0, 94.0, 0.0]          # left hip
+    g[3] = [-10.0, 94.0, 0.0]         # right hip
+    turn = quat.from_angle_axis(np.radians(90.0), np.array([0.0, 1.0, 0.0]))      # facing +X instead of +Z
+    for pose, tilt in ((g, 0.0), (g + [500.0, 0.0, -300.0], 0.0), (g.copy(), 6.0), (quat.rotate(turn, g) + 40.0, 6.0)):
+        pose = pose.copy()
+        left_hip = 2
+        pose[left_hip] = pose[left_hip] + [0.0, tilt, 0.0]
+        r = body_frame(pose, 0, 1, 2, 3)
+        up = quat.rotate(r, (pose[1] - pose[0]) / np.linalg.norm(pose[1] - pose[0]))
+        np.testing.assert_allclose(up, [0.0, 1.0, 0.0], atol=1e-9)
+        hip_axis = quat.rotate(r, pose[2] - pose[3])
+        assert abs(hip_axis[2]) < 1e-9 and hip_axis[0] > 19.0
+    # the same standing pose anywhere in the world: the same frame
+    np.testing.assert_allclose(body_frame(g + [500.0, 0.0, -300.0], 0, 1, 2, 3), body_frame(g, 0, 1, 2, 3), atol=1e-12)

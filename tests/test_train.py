@@ -236,4 +236,6 @@ def test_mirroring_is_the_reflected_motion(real_dataset):
     swap = [sk.names.index(n.replace("Left", "#").replace("Right", "Left").replace("#", "Right")) for n in sk.names]
     expected = g[:, swap] * np.array([1.0, 1.0, -1.0])
     assert np.abs(gm - expected).max() < 1e-3
-    assert torch.equal(mc[..., 0], con[..., 2]) and torch.equal(mc[..., 3], con[..., 1])
+    # contacts [LeftFoot, LeftToe, RightFoot, RightToe]: in the mirror each foot's is the other one's
+    assert torch.equal(mc[..., 0], con[..., 2]) and torch.equal(mc[..., 1], con[..., 3])
+    assert torch.equal(mc[..., 2], con[..., 0]) and torch.equal(mc[..., 3], con[..., 1])
