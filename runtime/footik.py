@@ -152,9 +152,11 @@ def _weights_and_anchors(strength, pos, editable, blend: int):
     s = np.clip(np.asarray(strength, dtype=np.float64), 0.0, 1.0)
     pos = np.asarray(pos, dtype=np.float64)
     T = len(s)
-    idx = np.arange(T)
-    d = np.abs(idx[:, None] - idx[None, :])
-    w = (s[None, :] * np.clip(1.0 - d / (blend + 1.0), 0.0, 1.0)).max(axis=1) if T else np.zeros(0)
+    w = s.copy()                                       # the strength dilated with a linear fade: O(T * blend)
+    for d in range(1, min(blend, T - 1) + 1):
+        f = 1.0 - d / (blend + 1.0)
+        w[d:] = np.maximum(w[d:], f * s[:T - d])
+        w[:T - d] = np.maximum(w[:T - d], f * s[d:])
     ed = np.ones(T, dtype=bool) if editable is None else np.asarray(editable, dtype=bool)
     # forward: carried as firmly as the strongest contact of the last blend + 1 frames
     held = np.zeros(T)
@@ -172,8 +174,11 @@ def _weights_and_anchors(strength, pos, editable, blend: int):
         nxt = s[t + 1:t + blend + 2].max() * (1.0 - held[t])
         anchor[t] = nxt * anchor[t + 1] + (1.0 - nxt) * fwd[t]
     fixed = np.flatnonzero(~ed)
-    if len(fixed):
-        dk = np.min(np.abs(idx[:, None] - fixed[None, :]), axis=1)
+    if len(fixed):                                     # distance to the nearest fixed frame: O(T log F)
+        idx = np.arange(T)
+        i = np.searchsorted(fixed, idx)
+        dk = np.minimum(np.abs(idx - fixed[np.clip(i - 1, 0, len(fixed) - 1)]),
+                        np.abs(fixed[np.clip(i, 0, len(fixed) - 1)] - idx))
         w = np.minimum(w, np.clip(dk / (blend + 1.0), 0.0, 1.0))
     w = np.where(ed, w, 0.0)
     return w, anchor

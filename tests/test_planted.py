@@ -71,3 +71,23 @@ def test_the_lock_does_not_jump_when_a_contact_crosses_its_threshold():
         p = footik.planted(base * (footik.PLANTED_SPEED_CM / 0.6 + eps))   # feet sliding at the limit +- eps
         held.append(footik.lock_feet(rot, root, p, offsets, parents))
     assert np.abs(held[0] - held[1]).max() < 1e-4
+
+
+def test_the_lock_is_linear_in_the_gap_length():
+    """A 7 s Frame Time makes a 25-frame BVH a 5,039-frame gap on the model's grid (found by
+    the fuzz run: the lock's weights were O(T^2), 10 s and 600 MB). 20,000 frames must stay
+    in a few MB (numpy reports its buffers to tracemalloc)."""
+    import tracemalloc
+    T = 20_000
+    s = (np.arange(T) % 40 < 15).astype(float)
+    pos = np.zeros((T, 3))
+    pos[:, 0] = np.arange(T) * 0.3
+    editable = np.ones(T, dtype=bool)
+    editable[::30] = False
+    tracemalloc.start()
+    w, anchor = footik._weights_and_anchors(s, pos, editable, 2)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 20e6, peak                 # the quadratic version needs 3.2 GB per array
+    assert w.shape == (T,) and anchor.shape == (T, 3)
+    assert w[0] == 0.0 and w[1] == 1 / 3 and w[15] == 2 / 3 and w[16] == 1 / 3 and w[17] == 0.0   # by hand
