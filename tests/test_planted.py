@@ -90,4 +90,4 @@ def test_the_lock_is_linear_in_the_gap_length():
     tracemalloc.stop()
     assert peak < 20e6, peak                 # the quadratic version needs 3.2 GB per array
     assert w.shape == (T,) and anchor.shape == (T, 3)
-    assert w[0] == 0.0 and w[1] == 1 / 3 and w[15] == 2 / 3 and w[16] == 1 / 3 and w[17] == 0.0   # by hand
+    np.testing.assert_allclose(w[[0, 1, 15, 16, 17]], [0.0, 1 / 3, 2 / 3, 1 / 3, 0.0])         # by hand
