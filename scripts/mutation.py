@@ -29,7 +29,7 @@ MODULES = ["interchange/rigmap/*.py", "interchange/bvh.py", "runtime/cli.py", "r
            "runtime/footik.py", "train/loop.py"]
 TESTS = ["tests/test_promises_keys.py", "tests/test_promises_rig.py", "tests/test_promises_io.py",
          "tests/test_rigmap.py", "tests/test_bvh.py", "tests/test_cli.py", "tests/test_inbetween.py",
-         "tests/test_train.py", "tests/test_end_to_end.py"]
+         "tests/test_train.py", "tests/test_end_to_end.py", "tests/test_structure.py", "tests/test_planted.py"]
 # A small default subset: the functions behind the named promises (keys, gaps, strides,
 # variations, foot lock, reference frame, mirroring, checkpoints, BVH text).
 SUBSET = ["usdinbetween.runtime.cli.x_parse_keys*", "usdinbetween.runtime.cli.x__back*",

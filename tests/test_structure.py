@@ -282,7 +282,11 @@ def test_broken_map_is_caught_by_the_output_check(tmp_path):
     p = tmp_path / "broken.json"
     p.write_text(json.dumps({"joints": m}))
     broken = RigMap.build(sk, str(p))
-    with pytest.raises(RigMapError, match="rig map is wrong"):
+    with pytest.raises(RigMapError, match="rig map is wrong") as e:
+        _back(clip, broken, original)
+    assert str(e.value).startswith("output: ")        # an in-memory clip with no file: "output"
+    original.source = "walk.glb"                      # a clip read from a file: that file
+    with pytest.raises(RigMapError, match=r"^walk\.glb: .*rig map is wrong"):
         _back(clip, broken, original)
 
 
