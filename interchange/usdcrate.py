@@ -11,7 +11,6 @@ the TOKENS section's header, and refuses what cannot be a crate file. Pure Pytho
 from __future__ import annotations
 
 import struct
-import zipfile
 from pathlib import Path
 
 from .errors import InputError
@@ -58,17 +57,30 @@ def check_crate_file(path) -> None:
     .usdz package. Unreadable or unzippable files are left to the reader to report."""
     p = Path(path)
     try:
-        if p.suffix.lower() == ".usdz":
-            with zipfile.ZipFile(p) as z:
-                for info in z.infolist():
-                    if info.file_size <= p.stat().st_size and info.filename.lower().endswith((".usdc", ".usd")):
-                        check_crate_bytes(z.read(info), f"{path}[{info.filename}]")
-            return
         with open(p, "rb") as f:
-            if f.read(len(MAGIC)) != MAGIC:
+            head = f.read(len(MAGIC))
+            if head != MAGIC and not (p.suffix.lower() == ".usdz" and head.startswith(b"PK\x03\x04")):
                 return
             f.seek(0)
             data = f.read()
-    except (OSError, zipfile.BadZipFile, RuntimeError, ValueError, NotImplementedError):
+    except OSError:
         return
-    check_crate_bytes(data, str(path))
+    if data.startswith(MAGIC):
+        check_crate_bytes(data, str(path))
+        return
+    for name, member in _stored_members(data):
+        if name.lower().endswith((".usdc", ".usd")):
+            check_crate_bytes(member, f"{path}[{name}]")
+
+
+def _stored_members(data: bytes):
+    """(name, bytes) of a .usdz package's files, read the way USD reads them: local file
+    headers one after the other from the start (a .usdz is an uncompressed zip; the CRCs and
+    the central directory are not consulted, so a damaged package is checked, not skipped)."""
+    off = 0
+    while data[off:off + 4] == b"PK\x03\x04" and off + 30 <= len(data):
+        _, _, _, _, _, _, csize, _, nlen, xlen = struct.unpack_from("<HHHHHIIIHH", data, off + 4)
+        name = data[off + 30:off + 30 + nlen].decode("utf-8", "replace")
+        start = off + 30 + nlen + xlen
+        yield name, data[start:start + csize]
+        off = start + csize

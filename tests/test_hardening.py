@@ -86,7 +86,8 @@ def test_damaged_usdc_is_one_line_before_usd_reads_it(run):
     # found by the 10,000-case fuzz runs: a bit flip in a .usdc's TOKENS section made USD
     # hand Python a joint token of invalid UTF-8 (UnicodeDecodeError); another made the table
     # of contents claim 57 million sections, and USD allocated 1.8 GB for a 25 KB file
-    for f in ("usd/nonutf8_joint.usdc", "usd/toc_sections.usdc"):
+    # ... and the same inside a .usdz whose zip CRC no longer matches (USD does not check it)
+    for f in ("usd/nonutf8_joint.usdc", "usd/toc_sections.usdc", "usd/toc_sections.usdz"):
         refused(run, [f], lambda d: [d / f, "-o", d / "out.bvh"], "damaged USD binary")
         refused(run, [f], lambda d: ["info", d / f], "damaged USD binary")
         refused(run, [f], lambda d: ["convert", d / f, d / "out.glb"], "damaged USD binary")
