@@ -7,7 +7,7 @@
   layer, sublayer, reference, payload, value clip and asset it composes or names, for
   glTF its buffer and image files. :func:`check_not_input` refuses an output that is any
   of them (writing over a sublayer of the input would destroy the skeleton it composes).
-- The sandbox (``--sandbox`` or ``USDINBETWEEN_SANDBOX=1``): :func:`check_sandbox_usd`
+- The sandbox (``--sandbox`` or ``USDINBETWEEN_SANDBOX=1``): :func:`check_usd_layers`
   refuses a USD input whose composition arcs or assets leave the input file's folder,
   before any such layer is opened (glTF buffers and images are always held to the
   file's folder by the glTF reader).
@@ -148,16 +148,12 @@ def _usd_walk(path: str, folder: Path | None):
     return files
 
 
-def check_usd_layers(path) -> list[Path]:
-    """The layer files a USD input composes, each checked (:mod:`.usdcrate`) before USD
-    opens it; InputError for a damaged binary layer."""
-    return _usd_walk(str(path), None)
-
-
-def check_sandbox_usd(path) -> None:
-    """In sandbox mode, refuse a USD input with a composition arc or asset outside its
-    folder (checked on the layers, before a stage is composed). No-op otherwise."""
+def check_usd_layers(path) -> None:
+    """Every layer a USD input composes checked (:mod:`.usdcrate`) before USD opens it
+    (InputError for a damaged binary layer), in one walk; in sandbox mode also refuse a
+    composition arc or asset outside the input's folder."""
     if not sandbox_enabled():
+        _usd_walk(str(path), None)
         return
     folder = Path(path).resolve().parent
     _usd_walk(str(path), folder)

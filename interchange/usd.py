@@ -65,7 +65,6 @@ Writing (``.usda`` or ``.usdc``/``.usd`` by extension; ``.usdz`` is refused)
 from __future__ import annotations
 
 import functools
-
 import os
 import warnings
 from dataclasses import dataclass
@@ -77,7 +76,7 @@ from . import quat
 from .clip import Clip, clips_to_write
 from .errors import InputError
 from . import limits
-from .fileio import atomic_path, check_not_input, check_sandbox_usd, check_usd_layers
+from .fileio import atomic_path, check_not_input, check_usd_layers
 from .skeleton import Skeleton
 
 READ_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
@@ -143,7 +142,6 @@ def _open_stage(path: str):
     _, Sdf, Tf, Usd, _, _, _ = _pxr()
     _check_file(path)
     limits.check_file_size(path, os.path.getsize(path))
-    check_sandbox_usd(path)
     check_usd_layers(path)
     # A layer still held open in this process (an earlier read or write of the same
     # file) would be reused from the registry: reload it so the file on disk is read.
