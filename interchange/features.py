@@ -31,16 +31,26 @@ def facing_yaw(root_rot: np.ndarray) -> np.ndarray:
     return np.stack([np.cos(a / 2), z, np.sin(a / 2), z], axis=-1)
 
 
+def _contact_displacement2(gpos: np.ndarray, joints=None) -> np.ndarray | None:
+    """Squared displacement (..., T, 4) of [LeftFoot, LeftToe, RightFoot, RightToe] from t to
+    t + 1, the last frame repeating the one before; None for a single frame. The quantity
+    the contact rule thresholds (one place for the rule's geometry)."""
+    joints = lafan1_contact_joints() if joints is None else list(joints)
+    p = np.asarray(gpos)[..., joints, :]
+    if p.shape[-3] < 2:
+        return None
+    d2 = np.sum((p[..., 1:, :, :] - p[..., :-1, :, :]) ** 2, axis=-1)
+    return np.concatenate([d2, d2[..., -1:, :]], axis=-2)
+
+
 def foot_contacts(gpos: np.ndarray, joints=None, velfactor: float = VELFACTOR) -> np.ndarray:
     """Contacts (..., T, 4) bool from global positions (..., T, J, 3): squared displacement
     of [LeftFoot, LeftToe, RightFoot, RightToe] from t to t+1 below ``velfactor``; the last
     frame copies the previous one (a single frame has no contact)."""
-    joints = lafan1_contact_joints() if joints is None else list(joints)
-    p = np.asarray(gpos)[..., joints, :]
-    if p.shape[-3] < 2:
-        return np.zeros(p.shape[:-1], dtype=bool)
-    c = np.sum((p[..., 1:, :, :] - p[..., :-1, :, :]) ** 2, axis=-1) < velfactor
-    return np.concatenate([c, c[..., -1:, :]], axis=-2)
+    d2 = _contact_displacement2(gpos, joints)
+    if d2 is None:
+        return np.zeros(np.asarray(gpos).shape[:-2] + (4,), dtype=bool)
+    return d2 < velfactor
 
 
 def smooth_below(x, lo: float, hi: float) -> np.ndarray:
@@ -55,10 +65,7 @@ def soft_foot_contacts(gpos: np.ndarray, joints=None, velfactor: float = VELFACT
     ``(1 - band) * velfactor``, 0 above ``(1 + band) * velfactor``, 0.5 at the rule's own
     threshold. For the runtime, whose contacts feed the generator and the foot lock: a foot
     moving at just the threshold speed must not switch them on or off by a rounding error."""
-    joints = lafan1_contact_joints() if joints is None else list(joints)
-    p = np.asarray(gpos, dtype=np.float64)[..., joints, :]
-    if p.shape[-3] < 2:
-        return np.zeros(p.shape[:-1])
-    d2 = np.sum((p[..., 1:, :, :] - p[..., :-1, :, :]) ** 2, axis=-1)
-    c = smooth_below(d2, (1 - band) * velfactor, (1 + band) * velfactor)
-    return np.concatenate([c, c[..., -1:, :]], axis=-2)
+    d2 = _contact_displacement2(np.asarray(gpos, dtype=np.float64), joints)
+    if d2 is None:
+        return np.zeros(np.asarray(gpos).shape[:-2] + (4,))
+    return smooth_below(d2, (1 - band) * velfactor, (1 + band) * velfactor)
