@@ -158,21 +158,25 @@ def _weights_and_anchors(strength, pos, editable, blend: int):
         w[d:] = np.maximum(w[d:], f * s[:T - d])
         w[:T - d] = np.maximum(w[:T - d], f * s[d:])
     ed = np.ones(T, dtype=bool) if editable is None else np.asarray(editable, dtype=bool)
-    # forward: carried as firmly as the strongest contact of the last blend + 1 frames
-    held = np.zeros(T)
+    # the strongest contact of the blend + 1 frames before / after each frame
+    before, after = np.zeros(T), np.zeros(T)
+    for d in range(1, min(blend + 1, T - 1) + 1):
+        before[d:] = np.maximum(before[d:], s[:T - d])
+        after[:T - d] = np.maximum(after[:T - d], s[d:])
+    # forward: carried as firmly as the strongest recent contact; a fixed frame is held at
+    # its own position
+    held = np.where(ed, before, 1.0)
+    held[:1] = 0.0                                  # nothing before the first frame
     fwd = pos.copy()
     for t in range(1, T):
         if ed[t]:
-            held[t] = s[max(0, t - blend - 1):t].max()
             fwd[t] = held[t] * fwd[t - 1] + (1.0 - held[t]) * pos[t]
-        else:
-            held[t] = 1.0                              # a fixed frame: held at its own position
     # backward, where the past holds nothing: the frames before a contact lean towards
     # where it will hold the joint (the lock fades in)
+    lean = after * (1.0 - held)
     anchor = fwd.copy()
     for t in range(T - 2, -1, -1):
-        nxt = s[t + 1:t + blend + 2].max() * (1.0 - held[t])
-        anchor[t] = nxt * anchor[t + 1] + (1.0 - nxt) * fwd[t]
+        anchor[t] = lean[t] * anchor[t + 1] + (1.0 - lean[t]) * fwd[t]
     fixed = np.flatnonzero(~ed)
     if len(fixed):                                     # distance to the nearest fixed frame: O(T log F)
         idx = np.arange(T)
