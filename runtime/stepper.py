@@ -7,7 +7,9 @@
 
 The model contract is ``usdinbetween.train.export`` (inputs rot, root, prev_root, contacts,
 target_rot, target_root, tta, noise, h, c; outputs next_rot, next_root, next_contacts,
-h_out, c_out; JSON metadata under the ONNX metadata key ``usdinbetween``). A transition is
+h_out, c_out; JSON metadata under the ONNX metadata key ``usdinbetween``; contract 2 adds the
+input prev_rot, the previous input frame's rotations, for models whose base step carries on
+the current velocity). A transition is
 run exactly as ``Generator.rollout`` of the training code: the LSTM starts from zero and is
 warmed up teacher-forced over the context frames (frame t with ``prev_root`` = root[t-1],
 root[0] for t = 0, i.e. zero velocity), then each step feeds back the prediction, with
@@ -51,6 +53,7 @@ from .footik import global_positions
 CONTRACT_VERSION = 1
 NJ = 22
 INPUTS = ("rot", "root", "prev_root", "contacts", "target_rot", "target_root", "tta", "noise", "h", "c")
+CONTRACTS = {1: INPUTS, 2: INPUTS + ("prev_rot",)}     # contract version -> its inputs
 OUTPUTS = ("next_rot", "next_root", "next_contacts", "h_out", "c_out")
 META_KEY = "usdinbetween"
 UNIT_TOL = 1e-3          # quaternions with | |q| - 1 | below this are normalised, others rejected
@@ -151,7 +154,7 @@ class Handle:
     frame (``yaw``, ``origin``) of each row. Buffers are float32 in the canonical frame.
     Use :meth:`Stepper.save` for a plain, picklable copy."""
 
-    _IN = ("rot", "root", "prev_root", "contacts", "target_rot", "target_root", "tta", "noise", "h", "c")
+    _IN = ("rot", "root", "prev_root", "contacts", "target_rot", "target_root", "tta", "noise", "h", "c", "prev_rot")
     _OUT = ("o_rot", "o_root", "o_contacts", "o_h", "o_c")
 
     def __init__(self, batch: int, hidden: int, noise_dim: int, batched: bool):
@@ -161,6 +164,7 @@ class Handle:
         self.rot = np.zeros((B, NJ, 4), f)
         self.root = np.zeros((B, 3), f)
         self.prev_root = np.zeros((B, 3), f)
+        self.prev_rot = np.zeros((B, NJ, 4), f)      # read by contract-2 models only
         self.contacts = np.zeros((B, 4), f)
         self.target_rot = np.zeros((B, NJ, 4), f)
         self.target_root = np.zeros((B, 3), f)
@@ -256,6 +260,8 @@ class Stepper:
             raise ModelError(f"{path}: not a readable ONNX model ({msg[:300]}); expected an ONNX step graph "
                              f"exported by `python -m usdinbetween.train export`") from None
         self.meta = self._validate(path)
+        self.contract = int(self.meta["contract_version"])
+        self._inputs = CONTRACTS[self.contract]
         self.hidden = int(self.meta["hidden"])
         self.noise_dim = int(self.meta["noise_dim"])
         self.context_frames = int(self.meta["context_frames"])
@@ -271,8 +277,10 @@ class Stepper:
     def _validate(self, path) -> dict:
         ins = {i.name: i for i in self._sess.get_inputs()}
         outs = {o.name: o for o in self._sess.get_outputs()}
-        if set(ins) != set(INPUTS):
-            raise ModelError(f"{path}: inputs {sorted(ins)}; the model contract expects {list(INPUTS)}")
+        versions = [v for v, names in CONTRACTS.items() if set(ins) == set(names)]
+        if not versions:
+            raise ModelError(f"{path}: inputs {sorted(ins)}; the model contract expects {list(INPUTS)}"
+                             f" (contract 2: and prev_rot)")
         missing = [o for o in OUTPUTS if o not in outs]
         if missing:
             raise ModelError(f"{path}: outputs {sorted(outs)} lack {missing}; the model contract expects "
@@ -288,9 +296,12 @@ class Stepper:
         if not isinstance(meta, dict) or "contract_version" not in meta:
             raise ModelError(f"{path}: the '{META_KEY}' metadata has no contract_version "
                              f"(this runtime needs contract_version {CONTRACT_VERSION})")
-        if meta["contract_version"] != CONTRACT_VERSION:
+        if meta["contract_version"] not in CONTRACTS:
             raise ModelError(f"{path}: model contract_version {meta['contract_version']!r}; this runtime supports "
-                             f"contract_version {CONTRACT_VERSION}: re-export the model or update usdinbetween")
+                             f"contract_version {' and '.join(map(str, CONTRACTS))}: re-export the model or update usdinbetween")
+        if meta["contract_version"] != versions[0]:
+            raise ModelError(f"{path}: the metadata says contract_version {meta['contract_version']}, but the inputs "
+                             f"are those of contract {versions[0]}")
         for k in ("skeleton", "context_frames", "max_transition", "hidden", "noise_dim"):
             if k not in meta:
                 raise ModelError(f"{path}: the '{META_KEY}' metadata lacks '{k}' (model contract {CONTRACT_VERSION})")
@@ -299,7 +310,8 @@ class Stepper:
             raise ModelError(f"{path}: the model's skeleton is not the 22-joint LaFAN1 skeleton this runtime drives")
         H, N = int(meta["hidden"]), int(meta["noise_dim"])
         expect = {"rot": (NJ, 4), "root": (3,), "prev_root": (3,), "contacts": (4,), "target_rot": (NJ, 4),
-                  "target_root": (3,), "tta": (), "noise": (N,), "h": (H,), "c": (H,)}
+                  "target_root": (3,), "tta": (), "noise": (N,), "h": (H,), "c": (H,), "prev_rot": (NJ, 4)}
+        expect = {k: v for k, v in expect.items() if k in ins}
         expect_out = {"next_rot": (NJ, 4), "next_root": (3,), "next_contacts": (4,), "h_out": (H,), "c_out": (H,)}
         for group, spec in ((ins, expect), (outs, expect_out)):
             for name, tail in spec.items():
@@ -321,8 +333,8 @@ class Stepper:
     # ---------------------------------------------------------------- binding
     def _bind(self, h: Handle) -> None:
         io = self._sess.io_binding()
-        for name, attr in zip(INPUTS, Handle._IN):
-            a = getattr(h, attr)
+        for name in self._inputs:
+            a = getattr(h, name)
             io.bind_input(name, "cpu", 0, np.float32, list(a.shape), a.ctypes.data)
         for name, attr in zip(OUTPUTS, Handle._OUT):
             a = getattr(h, attr)
@@ -453,6 +465,7 @@ class Stepper:
         for t in range(P - 1):   # teacher-forced warm-up; outputs discarded, state kept
             h.rot[:], h.root[:] = crot[:, t], croot[:, t]
             h.prev_root[:] = croot[:, max(t - 1, 0)]
+            h.prev_rot[:] = crot[:, max(t - 1, 0)]
             h.contacts[:] = cc[:, t]
             h.tta[:] = P + n_arr - t
             self._run(h)
@@ -460,6 +473,7 @@ class Stepper:
             np.copyto(h.c, h.o_c)
         h.rot[:], h.root[:] = crot[:, P - 1], croot[:, P - 1]
         h.prev_root[:] = croot[:, max(P - 2, 0)]
+        h.prev_rot[:] = crot[:, max(P - 2, 0)]
         h.contacts[:] = cc[:, P - 1]
         h.tta[:] = n_arr + 1
         h.frames_left[:] = n_arr
@@ -484,6 +498,7 @@ class Stepper:
         self._run(h)
         if active is None:
             np.copyto(h.prev_root, h.root)
+            np.copyto(h.prev_rot, h.rot)
             np.copyto(h.root, h.o_root)
             np.copyto(h.rot, h.o_rot)
             np.copyto(h.contacts, h.o_contacts)
@@ -495,6 +510,7 @@ class Stepper:
         else:   # finished rows hold their last frame and state
             m1 = active[:, None]
             np.copyto(h.prev_root, h.root, where=m1)
+            np.copyto(h.prev_rot, h.rot, where=active[:, None, None])
             np.copyto(h.root, h.o_root, where=m1)
             np.copyto(h.rot, h.o_rot, where=active[:, None, None])
             np.copyto(h.contacts, h.o_contacts, where=m1)
@@ -587,7 +603,7 @@ class Stepper:
         d = {k: getattr(h, k).copy() for k in Handle._IN}
         d.update(frames_left=h.frames_left.copy(), frames_done=h.frames_done.copy(), yaw=h.yaw.copy(),
                  origin=h.origin.copy(), sign=h.sign.copy(), batched=np.array(h.batched),
-                 contract_version=np.array(CONTRACT_VERSION), hidden=np.array(self.hidden))
+                 contract_version=np.array(self.contract), hidden=np.array(self.hidden))
         return d
 
     def restore(self, state: dict) -> Handle:
@@ -607,17 +623,19 @@ class Stepper:
                              "pass the dict returned by Stepper.save") from None
 
     def _restore(self, state: dict) -> Handle:
-        if int(state["contract_version"]) != CONTRACT_VERSION:
+        if int(state["contract_version"]) != self.contract:
             raise InputError(f"saved state has contract_version {int(state['contract_version'])}, "
-                             f"this runtime {CONTRACT_VERSION}")
+                             f"this model {self.contract}")
         if int(state["hidden"]) != self.hidden:
             raise InputError(f"saved state comes from a model with LSTM width {int(state['hidden'])}; "
                              f"this model has {self.hidden}")
         B = int(np.asarray(state["rot"]).shape[0])
         h = self._new_handle(B, bool(state["batched"]))
         for k in Handle._IN + ("frames_left", "frames_done", "yaw", "origin", "sign"):
-            v = np.asarray(state[k])
             dst = getattr(h, k)
+            if k == "prev_rot" and k not in state and self.contract == 1:
+                continue            # a contract-1 state saved before prev_rot existed; unused by the model
+            v = np.asarray(state[k])
             if v.shape != dst.shape:
                 raise InputError(f"saved state: '{k}' has shape {v.shape}, expected {dst.shape}")
             if v.dtype.kind not in "biuf":
@@ -646,7 +664,7 @@ class Stepper:
         states = [self.save(x) for x in handles]
         d = {k: np.concatenate([s[k] for s in states], axis=0) for k in Handle._IN + (
             "frames_left", "frames_done", "yaw", "origin", "sign")}
-        d.update(batched=np.array(True), contract_version=np.array(CONTRACT_VERSION), hidden=np.array(self.hidden))
+        d.update(batched=np.array(True), contract_version=np.array(self.contract), hidden=np.array(self.hidden))
         return self.restore(d)
 
     def empty_batch(self, capacity: int) -> Handle:

@@ -61,8 +61,7 @@ class TinyModel:
     generator: object   # the torch Generator (eval mode)
 
 
-@pytest.fixture(scope="session")
-def tiny_model(tmp_path_factory) -> TinyModel:
+def _tiny_model(tmp_path_factory, name: str = "tiny", **config) -> TinyModel:
     torch = pytest.importorskip("torch")
     pytest.importorskip("onnx")
     import warnings
@@ -72,8 +71,10 @@ def tiny_model(tmp_path_factory) -> TinyModel:
 
     torch.manual_seed(0)
     sk = lafan1()
-    cfg = ModelConfig(hidden=64, enc_hidden=64, emb=32, dec_hidden=(64, 64))
+    cfg = ModelConfig(hidden=64, enc_hidden=64, emb=32, dec_hidden=(64, 64), **config)
     gen = Generator(cfg, sk.offsets, sk.parents)
+    if cfg.delta_interp:         # random corrections, not the zeroed start: the test must see the network
+        torch.nn.init.normal_(gen.decoder[-1].weight, std=0.05)
     r = np.random.default_rng(0)
     stats = {}
     for name, dim in (("state", STATE_DIM), ("offset", OFFSET_DIM), ("target", TARGET_DIM), ("out", OUT_DIM - 4)):
@@ -83,14 +84,26 @@ def tiny_model(tmp_path_factory) -> TinyModel:
     stats["out_std"][:J * 4] *= 0.05     # quaternion steps of a few degrees, root steps of ~1 cm
     gen.set_stats(stats)
     gen.eval()
-    d = tmp_path_factory.mktemp("tiny_model")
-    path = d / "tiny.onnx"
+    d = tmp_path_factory.mktemp(name)
+    path = d / f"{name}.onnx"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         export_onnx(gen, path, metadata(gen))
-    ck = d / "tiny.pt"
+    ck = d / f"{name}.pt"
     torch.save({"generator": gen.state_dict(), "model_config": cfg.to_dict()}, ck)
     return TinyModel(path=path, checkpoint=ck, generator=gen)
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tmp_path_factory) -> TinyModel:
+    """A small random generator of the paper's kind (contract 1)."""
+    return _tiny_model(tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
+def tiny_velocity_model(tmp_path_factory) -> TinyModel:
+    """A small random generator correcting the velocity base step (contract 2: prev_rot input)."""
+    return _tiny_model(tmp_path_factory, "tiny_velocity", delta_interp=True, delta_base="velocity")
 
 
 @pytest.fixture(scope="session")

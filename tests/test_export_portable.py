@@ -40,7 +40,7 @@ def _reference_transition(path, stepper, rot, root, n):
     says (prev_root <- root, root <- next_root, ..., tta - 1). Worst difference per step."""
     from onnx.reference import ReferenceEvaluator
     h = stepper.start(rot[:10], root[:10], rot[-1], root[-1], n, sigma=0.5, seed=2)
-    x = {k: np.array(v, dtype=np.float32) for k, v in stepper.save(h).items() if k in INPUTS}
+    x = {k: np.array(v, dtype=np.float32) for k, v in stepper.save(h).items() if k in stepper._inputs}
     ref = ReferenceEvaluator(onnx.load(str(path)))
     worst = []
     for _ in range(n):
@@ -48,13 +48,18 @@ def _reference_transition(path, stepper, rot, root, n):
         o = dict(zip(OUTPUTS, ref.run(None, x)))
         worst.append(max(float(np.abs(o[a] - getattr(h, b)).max()) for a, b in (
             ("next_rot", "rot"), ("next_root", "root"), ("next_contacts", "contacts"), ("h_out", "h"), ("c_out", "c"))))
+        if "prev_rot" in x:
+            x["prev_rot"] = x["rot"]
         x.update(prev_root=x["root"], root=o["next_root"], rot=o["next_rot"], contacts=o["next_contacts"],
                  h=o["h_out"], c=o["c_out"], tta=x["tta"] - 1.0)
     return np.array(worst), h
 
 
-def test_portable_export_from_checkpoint(tiny_model, make_motion, tmp_path):
+@pytest.mark.parametrize("which", ["tiny_model", "tiny_velocity_model"])
+def test_portable_export_from_checkpoint(which, request, make_motion, tmp_path):
     import torch
+    from usdinbetween.runtime.stepper import CONTRACTS
+    tiny_model = request.getfixturevalue(which)
     from usdinbetween.train.export import PORTABLE_OPSET, main
     from usdinbetween.train.model import FEATURE_LAYOUT_VERSION
     ck = tmp_path / "tiny-train.pt"          # a training-style checkpoint, as `train` writes it
@@ -70,7 +75,8 @@ def test_portable_export_from_checkpoint(tiny_model, make_motion, tmp_path):
     assert ("", "LSTM") in ops and all(d == "" for d, _ in ops)
     onnx.checker.check_model(onnx.load(str(path)), full_check=True)
     st = Stepper(path)                       # the contract check of the runtime passes
-    assert [i.name for i in st._sess.get_inputs()] == list(INPUTS)
+    want = CONTRACTS[2] if gen.uses_prev_rot else INPUTS       # contract 2: prev_rot as well
+    assert [i.name for i in st._sess.get_inputs()] == list(want) and st.contract == (2 if gen.uses_prev_rot else 1)
     assert [o.name for o in st._sess.get_outputs()] == list(OUTPUTS)
     rot, root = make_motion(41, 5)
     worst, _ = _reference_transition(path, st, rot, root, 20)

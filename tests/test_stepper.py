@@ -52,7 +52,9 @@ def gpos(rot, root):
 
 # ------------------------------------------------------------------ vs torch
 
-def test_single_matches_torch_rollout_step_by_step(tiny_model, make_motion):
+@pytest.mark.parametrize("which", ["tiny_model", "tiny_velocity_model"])
+def test_single_matches_torch_rollout_step_by_step(which, request, make_motion):
+    tiny_model = request.getfixturevalue(which)
     P, L = 10, 25
     rot, root = canonical_window(make_motion, P + L + 1, P, seed=1)
     con = np.random.default_rng(2).integers(0, 2, (P + L + 1, 4)).astype(float)
@@ -70,7 +72,9 @@ def test_single_matches_torch_rollout_step_by_step(tiny_model, make_motion):
     assert h.done
 
 
-def test_batch_matches_torch_rollout(tiny_model, make_motion):
+@pytest.mark.parametrize("which", ["tiny_model", "tiny_velocity_model"])
+def test_batch_matches_torch_rollout(which, request, make_motion):
+    tiny_model = request.getfixturevalue(which)
     P, L, B = 6, 12, 4
     ws = [canonical_window(make_motion, P + L + 1, P, seed=10 + b) for b in range(B)]
     rot = np.stack([w[0] for w in ws])
@@ -366,7 +370,10 @@ def test_model_file_errors(tmp_path, contract_model, monkeypatch):
         Stepper(contract_model("nometa", meta=None))
     with pytest.raises(ModelError, match="not JSON"):
         Stepper(contract_model("badjson", meta="{not json"))
-    with pytest.raises(ModelError, match="contract_version 2.*supports contract_version 1"):
+    with pytest.raises(ModelError, match="contract_version 3.*supports contract_version 1 and 2"):
+        Stepper(contract_model("v3", meta=contract_meta(contract_version=3)))
+    # contract 2 declares prev_rot; metadata and inputs must agree
+    with pytest.raises(ModelError, match="says contract_version 2, but the inputs are those of contract 1"):
         Stepper(contract_model("v2", meta=contract_meta(contract_version=2)))
     m = contract_meta()
     del m["contract_version"]

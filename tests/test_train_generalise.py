@@ -122,3 +122,90 @@ def test_balance_weights_share_between_data_sets():
     assert np.isclose(loop.balance_weights(files, 0.0)[-10:].sum(), 0.10)      # uniform over windows
     assert np.isclose(loop.balance_weights(files, 1.0)[-10:].sum(), 0.50)      # each data set equally often
     assert np.isclose(loop.balance_weights(files, 0.5)[-10:].sum(), 10 ** 0.5 / (10 ** 0.5 + 90 ** 0.5))
+
+
+# ------------------------------------------------------------------ the velocity base step
+
+def test_velocity_step_by_hand():
+    """``next = s + f (v - (s - x))`` with s the interpolation step, v = x - prev and
+    f = 0.75 (1 - 1/tta): values worked out on paper."""
+    from usdinbetween.train.model import velocity_step
+    q = torch.tensor([[[1.0, 0.0, 0.0, 0.0]] * 22])
+    t = lambda *v: torch.tensor([v], dtype=torch.float32)
+    # root at x = 10 moving +2 per frame, target 20 five frames ahead: the interpolation step
+    # is +2 as well, so the velocity adds nothing -> 12
+    _, r = velocity_step(q, q, t(10.0, 0, 0), t(8.0, 0, 0), q, t(20.0, 0, 0), torch.tensor([5.0]), 0.75)
+    assert r[0, 0].item() == pytest.approx(12.0)
+    # moving +1 per frame: f = 0.75 * 4/5 = 0.6, next = 12 + 0.6 * (1 - 2) = 11.4
+    _, r = velocity_step(q, q, t(10.0, 0, 0), t(9.0, 0, 0), q, t(20.0, 0, 0), torch.tensor([5.0]), 0.75)
+    assert r[0, 0].item() == pytest.approx(11.4)
+    # moving backwards (-3 per frame), tta 2: f = 0.375, next = 15 + 0.375 * (-3 - 5) = 12
+    _, r = velocity_step(q, q, t(10.0, 0, 0), t(13.0, 0, 0), q, t(20.0, 0, 0), torch.tensor([2.0]), 0.75)
+    assert r[0, 0].item() == pytest.approx(12.0)
+    # one frame to the target: the target itself, whatever the velocity
+    _, r = velocity_step(q, q, t(10.0, 0, 0), t(-50.0, 0, 0), q, t(20.0, 3, 4), torch.tensor([1.0]), 0.75)
+    assert r[0].tolist() == pytest.approx([20.0, 3.0, 4.0])
+    # rotations: a joint turning 2 deg / frame about Y, target 10 deg further 3 frames ahead
+    # (slerp step 10/3 deg), kept velocity f = 0.5: 10/3 + 0.5 (2 - 10/3) = 2.6667 deg
+    # (component-wise, so to first order in the small angles)
+    def about_y(deg):
+        a = np.radians(deg) / 2
+        return torch.tensor([[[np.cos(a), 0.0, np.sin(a), 0.0]] * 22], dtype=torch.float32)
+    root = t(0.0, 0, 0)
+    qn, _ = velocity_step(about_y(20), about_y(18), root, root, about_y(30), root, torch.tensor([3.0]), 0.75)
+    ang = np.degrees(2 * np.arctan2(qn[0, 0, 2].item(), qn[0, 0, 0].item()))
+    assert ang == pytest.approx(20 + 2.6667, abs=2e-3)
+    # the previous rotation given in the other hemisphere (-q is the same rotation): same result
+    qm, _ = velocity_step(about_y(20), -about_y(18), root, root, about_y(30), root, torch.tensor([3.0]), 0.75)
+    assert torch.allclose(qm, qn, atol=1e-6)
+
+
+def test_untrained_velocity_generator_is_its_base_loop():
+    """A zeroed velocity-base generator rolls out exactly the base step applied frame by
+    frame from the last two context frames (an independent numpy loop)."""
+    sk = lafan1()
+    gen = Generator(ModelConfig(hidden=16, delta_interp=True, delta_base="velocity", base_decay=0.75),
+                    sk.offsets, sk.parents)
+    n = 12
+    rot, root = _motion(F=10 + n + 1, seed=3)
+    rot[:, 10 + n] *= np.where(quat.dot(rot[:, 10 + n], rot[:, 9]) < 0, -1, 1)[..., None]
+    t = lambda x: torch.from_numpy(np.asarray(x, np.float32))
+    with torch.no_grad():
+        q, _, r, _ = gen.rollout(t(rot), t(root), torch.zeros(rot.shape[0], rot.shape[1], 4), 10, n, 10 + n)
+    x, xp, qc, qp = root[:, 9], root[:, 8], rot[:, 9], rot[:, 8]
+    tq, tr = rot[:, 10 + n], root[:, 10 + n]
+    for i in range(n):
+        T = n + 1 - i
+        f = 0.75 * (1 - 1 / T)
+        s = quat.slerp(qc, tq, np.full(qc.shape[:-1], 1.0 / T))
+        qp = qp * np.where(quat.dot(qp, qc) < 0, -1.0, 1.0)[..., None]
+        nq = quat.normalize(s + f * (qc - qp - (s - qc)))
+        sr = x + (tr - x) / T
+        nx = sr + f * (x - xp - (sr - x))
+        xp, x, qp, qc = x, nx, qc, nq
+        sign = np.where(quat.dot(q.numpy()[:, i], nq) < 0, -1.0, 1.0)[..., None]
+        assert np.abs(q.numpy()[:, i] * sign - nq).max() < 2e-4
+        assert np.abs(r.numpy()[:, i] - nx).max() < 2e-3          # cm
+    # and it is not the plain interpolation (the velocity matters on this motion)
+    _, ref_r = baselines.interpolation(rot[:, :10], root[:, :10], tq, tr, n)
+    assert np.abs(r.numpy() - ref_r).max() > 1.0
+
+
+def test_velocity_base_options_and_resume(dataset, tmp_path):
+    with pytest.raises(InputError, match="--delta-base velocity needs --delta-interp"):
+        _train(dataset, tmp_path / "x", "--iterations", "1", "--delta-base", "velocity")
+    with pytest.raises(InputError, match="--base-decay must be in"):
+        _train(dataset, tmp_path / "y", "--iterations", "1", "--delta-interp", "--delta-base", "velocity",
+               "--base-decay", "1.5")
+    run = tmp_path / "v"
+    assert _train(dataset, run, "--iterations", "2", "--delta-interp", "--delta-base", "velocity") == 0
+    ck = loop.load_checkpoint(run / "checkpoint.pt")
+    assert ck["model_config"]["delta_base"] == "velocity" and ck["model_config"]["base_decay"] == 0.75
+    with pytest.raises(InputError, match="--delta-base linear"):
+        _train(dataset, run, "--iterations", "3", "--delta-interp", "--delta-base", "linear")
+    # a linear-base delta run initialised from it gets a zeroed output layer (a new base)
+    assert _train(dataset, tmp_path / "lin", "--iterations", "1", "--delta-interp", "--lr", "0",
+                  "--init", str(run / "checkpoint.pt")) == 0
+    ck = loop.load_checkpoint(tmp_path / "lin" / "checkpoint.pt")
+    last = sorted(k for k in ck["generator"] if k.startswith("decoder.") and k.endswith(".weight"))[-1]
+    assert float(ck["generator"][last].abs().max()) == 0.0

@@ -5,7 +5,9 @@ Inputs (B = batch, dynamic): rot (B,22,4) local quats w-first, root (B,3), prev_
 (B,3), contacts (B,4), target_rot (B,22,4), target_root (B,3), tta (B,) frames to the
 target, noise (B,512) = sigma * N(0, I) drawn once per transition, h and c (B,H).
 Outputs: next_rot (B,22,4) unit quats, next_root (B,3), next_contacts (B,4) in [0,1],
-h_out, c_out. All in the canonical frame: centred, the root facing +X at the last
+h_out, c_out. A model whose base step carries on the current velocity (``--delta-base
+velocity``) has contract version 2: one more input, prev_rot (B,22,4), the previous input
+frame's rotations (as prev_root is its root). All in the canonical frame: centred, the root facing +X at the last
 context frame, centimetres, Y up, 30 fps.
 
 ``--portable`` writes the same contract with standard ONNX operators only (the standard
@@ -41,6 +43,12 @@ from .model import FEATURE_LAYOUT_VERSION, PLU, Generator, ModelConfig
 
 CONTRACT_VERSION = 1
 INPUTS = ["rot", "root", "prev_root", "contacts", "target_rot", "target_root", "tta", "noise", "h", "c"]
+# contract 2: the velocity base step also reads the previous frame's rotations
+CONTRACT_INPUTS = {1: INPUTS, 2: INPUTS + ["prev_rot"]}
+
+
+def contract_of(gen: Generator) -> int:
+    return 2 if gen.uses_prev_rot else CONTRACT_VERSION
 OUTPUTS = ["next_rot", "next_root", "next_contacts", "h_out", "c_out"]
 LICENSE = ("CC BY-NC 4.0, inherited from the Bandai Namco Research Motion Dataset (Kobayashi et al. 2023, "
            "arXiv:2306.08861): non-commercial use only, with credit")
@@ -105,8 +113,9 @@ class StepModule(torch.nn.Module):
             return h1[0], c1[0]
         gen.lstm_step = lstm_step
 
-    def forward(self, rot, root, prev_root, contacts, target_rot, target_root, tta, noise, h, c):
-        q, r, ct, h, c, _ = self.gen.step(rot, root, prev_root, contacts, target_rot, target_root, tta, noise, h, c)
+    def forward(self, rot, root, prev_root, contacts, target_rot, target_root, tta, noise, h, c, prev_rot=None):
+        q, r, ct, h, c, _ = self.gen.step(rot, root, prev_root, contacts, target_rot, target_root, tta, noise, h, c,
+                                          prev_rot=prev_rot)
         return q, r, ct, h, c
 
 
@@ -125,9 +134,9 @@ def metadata(gen: Generator, ck: dict | None = None, extra: dict | None = None) 
     sk = lafan1()
     cfg = (ck or {}).get("config", {})
     meta = {
-        "contract_version": CONTRACT_VERSION,
+        "contract_version": contract_of(gen),
         "feature_layout": FEATURE_LAYOUT_VERSION,
-        "inputs": INPUTS, "outputs": OUTPUTS,
+        "inputs": CONTRACT_INPUTS[contract_of(gen)], "outputs": OUTPUTS,
         "skeleton": {"name": "LaFAN1", "joints": sk.names, "parents": [int(p) for p in sk.parents],
                      "offsets": sk.offsets.round(6).tolist(), "units": "centimeters", "up_axis": "Y"},
         "fps": 30, "context_frames": int(cfg.get("n_past", 10)), "min_context_frames": int(cfg.get("past_min", 10)),
@@ -160,17 +169,17 @@ def quantize_lstm(src, dst) -> None:
                      per_channel=False)
 
 
-def keep_contract_inputs(m, args) -> None:
+def keep_contract_inputs(m, args, names=INPUTS) -> None:
     """Declare every contract input, in contract order. The exporter drops inputs the graph
     does not read (``tta`` without the time-to-arrival embedding, ``noise`` without target
     noise, as in the ablation variants); the contract keeps them, unused."""
     from onnx import TensorProto, helper
     have = {i.name: i for i in m.graph.input}
     ordered = []
-    for name, a in zip(INPUTS, args):
+    for name, a in zip(names, args):
         ordered.append(have.get(name) or helper.make_tensor_value_info(
             name, TensorProto.FLOAT, ["batch"] + list(a.shape[1:])))
-    ordered += [i for n, i in have.items() if n not in INPUTS]
+    ordered += [i for n, i in have.items() if n not in names]
     del m.graph.input[:]
     m.graph.input.extend(ordered)
 
@@ -337,14 +346,17 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bo
     q[..., 0] = 1
     args = (q, torch.zeros(B, 3), torch.zeros(B, 3), torch.zeros(B, 4), q.clone(), torch.ones(B, 3),
             torch.full((B,), 10.0), torch.zeros(B, 2 * gen.cfg.emb), torch.zeros(B, H), torch.zeros(B, H))
-    dyn = {n: {0: "batch"} for n in INPUTS + OUTPUTS}
+    names = CONTRACT_INPUTS[contract_of(gen)]
+    if gen.uses_prev_rot:
+        args = args + (q.clone(),)
+    dyn = {n: {0: "batch"} for n in names + OUTPUTS}
     path = Path(path)
     with _temp_onnx(path) as tmp:
         with torch.no_grad():
-            torch.onnx.export(StepModule(gen), args, tmp, input_names=INPUTS, output_names=OUTPUTS,
+            torch.onnx.export(StepModule(gen), args, tmp, input_names=names, output_names=OUTPUTS,
                               dynamic_axes=dyn, opset_version=opset, dynamo=False)
         m = onnx.load(tmp)
-        keep_contract_inputs(m, args)
+        keep_contract_inputs(m, args, names)
         del m.metadata_props[:]
         for k, v in {"usdinbetween": json.dumps(meta), "license": meta["license"]}.items():
             p = m.metadata_props.add()

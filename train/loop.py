@@ -128,7 +128,7 @@ def balance_weights(files, balance: float) -> np.ndarray:
     path under the data folder) are weighted by count**-balance: 0 keeps every window
     equally likely, 1 makes every data set equally likely."""
     sets = [Path(f).parts[0] if len(Path(f).parts) > 1 else "" for f in files]
-    names, inv, counts = np.unique(sets, return_inverse=True, return_counts=True)
+    _, inv, counts = np.unique(sets, return_inverse=True, return_counts=True)
     w = counts[inv].astype(np.float64) ** -float(balance)
     return w / w.sum()
 
@@ -148,10 +148,12 @@ def hemisphere_rule(rot, last_ctx: int, target: int):
     return rot
 
 
-def compute_stats(rot, root, contacts, max_offset: int = 30, delta_interp: bool = False) -> dict:
+def compute_stats(rot, root, contacts, max_offset: int = 30, delta_interp: bool = False,
+                  delta_base: str = "linear", base_decay: float = 0.75) -> dict:
     """Mean / std of the generator's input and output features on training windows. With
-    ``delta_interp`` the output statistics are those of the correction to interpolation
-    (next frame minus the step from the current frame toward a target 1..max_offset ahead)."""
+    ``delta_interp`` the output statistics are those of the correction to the base step
+    (next frame minus the step from the current frame toward a target 1..max_offset ahead;
+    with ``delta_base="velocity"`` the step also carries on the current velocity)."""
     N, W = rot.shape[:2]
     q = rot.reshape(N, W, NJ * 4)
     vel = np.concatenate([np.zeros_like(root[:, :1]), root[:, 1:] - root[:, :-1]], axis=1)
@@ -166,13 +168,20 @@ def compute_stats(rot, root, contacts, max_offset: int = 30, delta_interp: bool 
     tgt = q[idx, t1]
     out = np.concatenate([q[:, 1:] - q[:, :-1], root[:, 1:] - root[:, :-1]], axis=-1).reshape(-1, NJ * 4 + 3)
     if delta_interp:
-        t0 = np.minimum(t0, W - 2)
+        t0 = np.clip(t0, 1 if delta_base == "velocity" else 0, W - 2)
         t1 = np.maximum(t1, t0 + 1)
         f = 1.0 / (t1 - t0)
         cur, tq = rot[idx, t0].astype(np.float64), rot[idx, t1].astype(np.float64)
         ref_q = quat.slerp(cur, tq, f[:, None])
-        ref_q *= np.where(quat.dot(ref_q, rot[idx, t0 + 1])[..., None] < 0, -1.0, 1.0)
         ref_r = root[idx, t0] + (root[idx, t1] - root[idx, t0]) * f[:, None]
+        if delta_base == "velocity":       # numpy twin of model.velocity_step
+            keep = (base_decay * (1.0 - f))[:, None]
+            prev = rot[idx, t0 - 1].astype(np.float64)
+            prev = prev * np.where(quat.dot(prev, cur)[..., None] < 0, -1.0, 1.0)
+            ref_q = ref_q + keep[..., None] * (cur - prev - (ref_q - cur))
+            ref_q /= np.linalg.norm(ref_q, axis=-1, keepdims=True)
+            ref_r = ref_r + keep * (root[idx, t0] - root[idx, t0 - 1] - (ref_r - root[idx, t0]))
+        ref_q *= np.where(quat.dot(ref_q, rot[idx, t0 + 1])[..., None] < 0, -1.0, 1.0)
         out = np.concatenate([(rot[idx, t0 + 1] - ref_q).reshape(n, NJ * 4), root[idx, t0 + 1] - ref_r], axis=-1)
 
     def ms(x, floor):
@@ -294,7 +303,8 @@ class Trainer:
         mcfg = ModelConfig.from_dict(cfg.model)
         torch.manual_seed(cfg.seed)          # the same initial weights on every rank and every run
         if stats is None:
-            stats = compute_stats(*self.np_data, max_offset=cfg.trans_max, delta_interp=mcfg.delta_interp)
+            stats = compute_stats(*self.np_data, max_offset=cfg.trans_max, delta_interp=mcfg.delta_interp,
+                                  delta_base=mcfg.delta_base, base_decay=mcfg.base_decay)
         self.gen = Generator(mcfg, self.skel.offsets, self.skel.parents, stats).to(self.device)
         self.critics = Critics(129, (2, 10)).to(self.device)
         self.opt_g = torch.optim.Adam(self.gen.parameters(), lr=cfg.lr, betas=tuple(cfg.betas), amsgrad=True)
@@ -354,11 +364,13 @@ class Trainer:
             raise InputError(f"{path}: LSTM width {src_cfg.hidden}, this run's is {self.gen.cfg.hidden} (give --hidden {src_cfg.hidden})")
         own_out = {k: self.gen.state_dict()[k].clone() for k in ("out_mean", "out_std")}
         self.gen.load_state_dict(sd)
-        if self.gen.cfg.delta_interp and not src_cfg.delta_interp:
+        new_base = self.gen.cfg.delta_interp and (not src_cfg.delta_interp or src_cfg.delta_base != self.gen.cfg.delta_base
+                                                  or src_cfg.base_decay != self.gen.cfg.base_decay)
+        if new_base:
             self.gen.zero_last_layer()
             self.gen.set_stats(own_out)
         self.log(f"initialised generator weights from {path} (fresh optimiser"
-                 + (", output layer zeroed: starts as interpolation)" if self.gen.cfg.delta_interp and not src_cfg.delta_interp else ")"))
+                 + (", output layer zeroed: starts as its base step)" if new_base else ")"))
 
     # ------------------------------------------------------------- one batch
     def current_lr(self) -> float:
@@ -587,6 +599,11 @@ def parse_args(argv):
     ap.add_argument("--no-zscore", action="store_true")
     ap.add_argument("--delta-interp", action="store_true",
                     help="the generator predicts corrections to interpolation toward the target (not in the paper)")
+    ap.add_argument("--delta-base", choices=("linear", "velocity"), default=m.delta_base,
+                    help="with --delta-interp: the step corrected is interpolation (linear) or interpolation that "
+                         "also carries on the current velocity (velocity; not in the paper)")
+    ap.add_argument("--base-decay", type=float, default=m.base_decay,
+                    help="with --delta-base velocity: share of the current velocity kept, times 1 - 1/tta")
     return ap.parse_args(argv)
 
 
@@ -599,7 +616,8 @@ def check_resume(cfg: "TrainConfig", a, given: set[str], where) -> None:
     (anything but the budget and the schedule overrides): say which option, both values."""
     model_flags = {"hidden": ("hidden", a.hidden), "no_tta": ("use_tta", not a.no_tta),
                    "no_noise": ("use_noise", not a.no_noise), "no_zscore": ("zscore", not a.no_zscore),
-                   "delta_interp": ("delta_interp", a.delta_interp)}
+                   "delta_interp": ("delta_interp", a.delta_interp), "delta_base": ("delta_base", a.delta_base),
+                   "base_decay": ("base_decay", a.base_decay)}
     changed = []
     for name in sorted(given - RESUME_OVERRIDES - {"iterations", "minutes", "data", "cache", "run", "init"}):
         if name in model_flags:
@@ -641,7 +659,11 @@ def main(argv=None) -> int:
         cfg = TrainConfig(**{f.name: getattr(a, f.name) for f in fields(TrainConfig)
                              if f.name not in ("model", "betas") and hasattr(a, f.name)})
         mc = ModelConfig(hidden=a.hidden, use_tta=not a.no_tta, use_noise=not a.no_noise, zscore=not a.no_zscore,
-                         delta_interp=a.delta_interp)
+                         delta_interp=a.delta_interp, delta_base=a.delta_base, base_decay=a.base_decay)
+        if a.delta_base != "linear" and not a.delta_interp:
+            raise InputError(f"--delta-base {a.delta_base} needs --delta-interp")
+        if not (0.0 <= a.base_decay < 1.0):
+            raise InputError(f"--base-decay must be in [0, 1) (got {a.base_decay})")
         cfg.model = mc.to_dict()
     tr = Trainer(cfg)
     tr.load_data()

@@ -17,6 +17,11 @@ Conventions (documented deviations and choices, see method.md §10):
   interpolation from the current frame toward the target (root lerp, per-joint slerp with
   fraction 1 / tta), recomputed at every step, instead of to the current frame. The last
   decoder layer starts at zero, so an untrained or unsure network interpolates.
+- ``delta_base = "velocity"`` (a further deviation, method.md §12): the step being corrected
+  also carries on the current frame's velocity, damped toward the mean velocity still needed
+  to reach the target (:func:`velocity_step`); needs the previous frame's rotations as an
+  input (``prev_rot``, model contract 2). Measured on `cmu-train` windows before use: the base
+  alone has 0.79 / 0.82 / 0.91 of interpolation's L2P at 5 / 15 / 30 frames there.
 """
 from __future__ import annotations
 
@@ -47,6 +52,8 @@ class ModelConfig:
     use_noise: bool = True          # ablation: scheduled target noise
     zscore: bool = True             # z-scored inputs and outputs (statistics from the training set)
     delta_interp: bool = False      # outputs are corrections to interpolation toward the target
+    delta_base: str = "linear"      # with delta_interp: "linear" (interpolation) or "velocity" (velocity_step)
+    base_decay: float = 0.75        # velocity_step's share of the current velocity kept (times 1 - 1/tta)
 
     def to_dict(self):
         d = asdict(self)
@@ -136,6 +143,21 @@ def interp_step(rot, root, target_rot, target_root, tta):
     return quat_slerp(rot, target_rot, f.view(-1, 1, 1)), root + (target_root - root) * f.view(-1, 1)
 
 
+def velocity_step(rot, prev_rot, root, prev_root, target_rot, target_root, tta, decay: float):
+    """The interpolation step (:func:`interp_step`) plus the part of the current velocity
+    ``v = x - prev`` that differs from the step's own, kept with weight
+    ``decay * (1 - 1 / tta)`` (0 at the target): ``next = s + f * (v - (s - x))``.
+    Quaternions component-wise (``prev_rot`` taken in the current frame's hemisphere), renormalised."""
+    s_rot, s_root = interp_step(rot, root, target_rot, target_root, tta)
+    T = tta.clamp_min(1.0)
+    f = (decay * (1.0 - 1.0 / T))
+    sign = torch.where((prev_rot * rot).sum(-1, keepdim=True) < 0, -1.0, 1.0)
+    q = s_rot + f.view(-1, 1, 1) * (rot - sign * prev_rot - (s_rot - rot))
+    q = q / torch.linalg.norm(q, dim=-1, keepdim=True).clamp_min(1e-8)
+    r = s_root + f.view(-1, 1) * (root - prev_root - (s_root - root))
+    return q, r
+
+
 def torch_fk(rot, root, offsets, parents):
     """Global quaternions and positions (..., J, 4/3) from local quats and root position."""
     grot = [rot[..., 0, :]]
@@ -199,11 +221,16 @@ class Generator(nn.Module):
             target = (target - self.target_mean) / self.target_std
         return state, offset, target
 
-    def step(self, rot, root, prev_root, contacts, target_rot, target_root, tta, noise, h, c):
+    @property
+    def uses_prev_rot(self) -> bool:
+        return bool(self.cfg.delta_interp and self.cfg.delta_base == "velocity")
+
+    def step(self, rot, root, prev_root, contacts, target_rot, target_root, tta, noise, h, c, prev_rot=None):
         """One frame. rot (B,22,4), root/prev_root/target_root (B,3), contacts (B,4),
         target_rot (B,22,4), tta (B,) frames to the target, noise (B,512) = sigma*N(0,I),
         h/c (B,H) -> next rot (normalised), next root, contacts (probabilities), h, c,
-        and the raw (un-normalised) next quaternions for the quaternion loss."""
+        and the raw (un-normalised) next quaternions for the quaternion loss. ``prev_rot``
+        (B,22,4), the previous input frame's rotations, is needed by the velocity base only."""
         s, o, t = self.features(rot, root, prev_root, contacts, target_rot, target_root)
         hs, ho, ht = self.enc_state(s), self.enc_offset(o), self.enc_target(t)
         if self.cfg.use_tta:
@@ -219,7 +246,12 @@ class Generator(nn.Module):
             d = d * self.out_std + self.out_mean
         B = rot.shape[0]
         base_rot, base_root = rot, root
-        if self.cfg.delta_interp:
+        if self.uses_prev_rot:
+            if prev_rot is None:
+                raise ValueError("the velocity base needs prev_rot")
+            base_rot, base_root = velocity_step(rot, prev_rot, root, prev_root, target_rot, target_root, tta,
+                                                float(self.cfg.base_decay))
+        elif self.cfg.delta_interp:
             base_rot, base_root = interp_step(rot, root, target_rot, target_root, tta)
         q_raw = base_rot.reshape(B, NJ * 4) + d[:, :NJ * 4]
         q_raw = q_raw.reshape(B, NJ, 4)
@@ -245,16 +277,17 @@ class Generator(nn.Module):
         trot, troot = rot[:, target_index], root[:, target_index]
         outs = []
         cur_rot, cur_root, cur_c = rot[:, 0], root[:, 0], contacts[:, 0]
-        prev_root = root[:, 0]
+        prev_root, prev_rot = root[:, 0], rot[:, 0]
         for t in range(n_past + n_trans - 1):
             if t < n_past:
                 cur_rot, cur_root, cur_c = rot[:, t], root[:, t], contacts[:, t]
-                prev_root = root[:, max(t - 1, 0)]
+                prev_root, prev_rot = root[:, max(t - 1, 0)], rot[:, max(t - 1, 0)]
             tta = torch.full((B,), float(target_index - t), device=rot.device)
-            q, r, ct, h, c, q_raw = self.step(cur_rot, cur_root, prev_root, cur_c, trot, troot, tta, noise, h, c)
+            q, r, ct, h, c, q_raw = self.step(cur_rot, cur_root, prev_root, cur_c, trot, troot, tta, noise, h, c,
+                                              prev_rot=prev_rot)
             if t >= n_past - 1:
                 outs.append((q, q_raw, r, ct))
-            prev_root = cur_root
+            prev_root, prev_rot = cur_root, cur_rot
             cur_rot, cur_root, cur_c = q, r, ct
         q, q_raw, r, ct = (torch.stack(x, dim=1) for x in zip(*outs))
         return q, q_raw, r, ct

@@ -55,9 +55,9 @@ def torch_generator(st: Stepper, checkpoint=None):
     st.step(h)
     with torch.no_grad():
         t = {k: torch.from_numpy(np.array(a[k])) for k in ("rot", "root", "prev_root", "contacts", "target_rot",
-                                                         "target_root", "tta", "noise", "h", "c")}
+                                                         "target_root", "tta", "noise", "h", "c", "prev_rot")}
         q, r, *_ = gen.step(t["rot"], t["root"], t["prev_root"], t["contacts"], t["target_rot"], t["target_root"],
-                            t["tta"], t["noise"], t["h"], t["c"])
+                            t["tta"], t["noise"], t["h"], t["c"], prev_rot=t["prev_rot"])
     err = max(float(np.abs(q.numpy() - h.rot).max()), float(np.abs(r.numpy() - h.root).max()))
     if err > (2e-2 if "int8" in source else 1e-3):      # two int8 kernels round differently
         raise ModelError(f"the PyTorch generator ({source}) disagrees with the ONNX model by {err:.3g} on one step; "
@@ -78,14 +78,15 @@ def torch_stepper(gen, st: Stepper, batch: int, n_frames: int, threads: int):
                            sigma=0.5, seed=0)
     s = st.save(h)
     x = {k: torch.from_numpy(np.array(s[k])) for k in ("rot", "root", "prev_root", "contacts", "target_rot",
-                                                     "target_root", "tta", "noise", "h", "c")}
+                                                     "target_root", "tta", "noise", "h", "c", "prev_rot")}
 
     gen.requires_grad_(False)      # no autograd graph, as under no_grad, without a context per call
 
     def step():
         q, r, ct, hh, cc, _ = gen.step(x["rot"], x["root"], x["prev_root"], x["contacts"], x["target_rot"],
-                                       x["target_root"], x["tta"], x["noise"], x["h"], x["c"])
-        x["prev_root"], x["root"], x["rot"], x["contacts"], x["h"], x["c"] = x["root"], r, q, ct, hh, cc
+                                       x["target_root"], x["tta"], x["noise"], x["h"], x["c"], prev_rot=x["prev_rot"])
+        x["prev_root"], x["prev_rot"] = x["root"], x["rot"]
+        x["root"], x["rot"], x["contacts"], x["h"], x["c"] = r, q, ct, hh, cc
         x["tta"] = x["tta"] - 1.0
         return q.numpy().copy(), r.numpy().copy(), ct.numpy().copy()
     return step
