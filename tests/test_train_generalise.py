@@ -209,3 +209,18 @@ def test_velocity_base_options_and_resume(dataset, tmp_path):
     ck = loop.load_checkpoint(tmp_path / "lin" / "checkpoint.pt")
     last = sorted(k for k in ck["generator"] if k.startswith("decoder.") and k.endswith(".weight"))[-1]
     assert float(ck["generator"][last].abs().max()) == 0.0
+
+
+def test_longer_windows_train_longer_transitions_and_the_model_says_so(dataset, tmp_path):
+    from usdinbetween.train.export import generator_from_checkpoint, metadata
+    with pytest.raises(InputError, match="give --window 56 or more"):
+        _train(dataset, tmp_path / "short", "--iterations", "1", "--trans-max", "45")
+    run = tmp_path / "long"
+    assert _train(dataset, run, "--iterations", "2", "--window", "60", "--trans-max", "45",
+                  "--curriculum-epochs", "0") == 0
+    ck = loop.load_checkpoint(run / "checkpoint.pt")
+    assert ck["config"]["window"] == 60
+    # the exported metadata gives the longest trained transition
+    assert metadata(generator_from_checkpoint(ck), ck)["max_transition"] == 45
+    with pytest.raises(InputError, match="--window 50"):
+        _train(dataset, run, "--iterations", "3", "--window", "50", "--trans-max", "39")

@@ -140,7 +140,7 @@ def metadata(gen: Generator, ck: dict | None = None, extra: dict | None = None) 
         "skeleton": {"name": "LaFAN1", "joints": sk.names, "parents": [int(p) for p in sk.parents],
                      "offsets": sk.offsets.round(6).tolist(), "units": "centimeters", "up_axis": "Y"},
         "fps": 30, "context_frames": int(cfg.get("n_past", 10)), "min_context_frames": int(cfg.get("past_min", 10)),
-        "max_transition": int(gen.cfg.tta_max_trans), "tta_clamp": int(gen.cfg.tta_clamp),
+        "max_transition": int(cfg.get("trans_max", gen.cfg.tta_max_trans)), "tta_clamp": int(gen.cfg.tta_clamp),
         "hidden": int(gen.cfg.hidden), "noise_dim": int(2 * gen.cfg.emb),
         "canonical_frame": "root centred (XZ), facing +X at the last context frame, cm, Y up",
         "tta": "target_index - input_frame_index (last context frame: L+1)",

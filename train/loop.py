@@ -53,6 +53,7 @@ class TrainConfig:
     past_random_p: float = 0.5         # probability of a random context length when past_min < 10
     trans_min: int = 5
     trans_max: int = 30
+    window: int = 50                   # training window length (LaFAN1's 50); longer ones hold transitions beyond 39 frames (not in the paper)
     curriculum_epochs: float = 3.0
     w_quat: float = 1.0
     w_root: float = 1.0
@@ -277,7 +278,7 @@ class Trainer:
         if windows is None:
             from .data import load_windows
             windows = load_windows(self.cfg.data, split=self.cfg.split, part="train",
-                                   cache_dir=self.cfg.cache or None, progress=self.rank == 0)
+                                   cache_dir=self.cfg.cache or None, progress=self.rank == 0, window=self.cfg.window)
         rot = np.asarray(windows.rot, np.float32)
         root = np.asarray(windows.root, np.float32)
         con = np.asarray(windows.contacts, np.float32)
@@ -292,7 +293,8 @@ class Trainer:
         need = self.cfg.n_past + self.cfg.trans_max + 1
         if rot.shape[1] < need:
             raise InputError(f"{self.cfg.data}: training windows of {rot.shape[1]} frames cannot hold {self.cfg.n_past} "
-                             f"past frames, a {self.cfg.trans_max}-frame transition and the target ({need} frames)")
+                             f"past frames, a {self.cfg.trans_max}-frame transition and the target ({need} frames); "
+                             f"give --window {need} or more")
         self.n_windows = len(rot)
         self.window_p = None
         if self.cfg.balance > 0 and getattr(windows, "files", None):
