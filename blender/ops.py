@@ -10,8 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usdinbetween.interchange import quat
-from usdinbetween.interchange.clip import Clip
 from usdinbetween.interchange.errors import InputError
 from usdinbetween.runtime import cli
 from usdinbetween.runtime.inbetween import Inbetweener, gaps_of
@@ -150,26 +148,10 @@ def transition(obj, scene, opts: Options, action_a, action_b, frames: int, align
     if abs(fps - adapter.MODEL_FPS) > 1e-6 and not adapter.any_rate_fill():
         raise InputError(f"transition: the scene runs at {fps:g} fps; this version of usdinbetween fills 30 fps "
                          f"transitions only: set the scene to 30 fps")
-    la, rm = cli._to_lafan(A, _rig_map(opts), A.source)
-    lb = rm.to_lafan1(B) if rm else B
-    if align:
-        lb = cli._align_start(la, lb, n)
-    rot = np.concatenate([la.rotations, np.repeat(la.rotations[-1:], n, 0), lb.rotations])
-    pos = np.concatenate([la.positions, np.repeat(la.positions[-1:], n, 0), lb.positions])
-    keys = np.concatenate([np.ones(len(la), bool), np.zeros(n, bool), np.ones(len(lb), bool)])
     name = f"{action_a.name}_to_{action_b.name}"
-    joined = Clip(la.skeleton, quat.unroll(rot), pos, fps=la.fps, keys=keys, name=name, source=A.source)
-    filled, _ = inbetweener(opts).fill(joined, sigma=opts.sigma, seed=opts.seed, blend=opts.blend,
-                                       foot_ik=opts.foot_lock, progress=progress)
-    if rm is None:
-        original = joined
-    else:
-        # B as it is in the joined clip: moved to continue A (on the rig), or where it was
-        Bm = rm.from_lafan1(lb, like=B) if align else B
-        original = Clip(A.skeleton, np.concatenate([A.rotations, np.repeat(A.rotations[-1:], n, 0), Bm.rotations]),
-                        np.concatenate([A.positions, np.repeat(A.positions[-1:], n, 0), Bm.positions]),
-                        fps=A.fps, keys=keys, name=name, source=A.source)
-    out = cli._back(filled, rm, original)
+    out = cli.transition_clip(A, B, n, inbetweener(opts), rig_map=_rig_map(opts), align=align, name=name,
+                              source=A.source, sigma=opts.sigma, seed=opts.seed, blend=opts.blend,
+                              foot_ik=opts.foot_lock, progress=progress)
     import bpy
     act = adapter.new_action_like(action_a, name)
     try:

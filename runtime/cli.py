@@ -191,9 +191,6 @@ def cmd_fill(a) -> int:
 
 
 def cmd_transition(a) -> int:
-    import numpy as np
-    from usdinbetween.interchange import quat
-    from usdinbetween.interchange.clip import Clip
     from usdinbetween.interchange.errors import InputError
     from usdinbetween.interchange.fileio import check_not_input
     from usdinbetween.runtime.inbetween import Inbetweener
@@ -212,25 +209,12 @@ def cmd_transition(a) -> int:
         raise InputError(f"{pb}: its skeleton differs from {pa}'s; both clips must be on the same rig")
     if abs(A.fps - B.fps) > 1e-6 * A.fps:   # B joins A at A's rate
         B = resample(B, A.fps)
-    la, rm = _to_lafan(A, a.rig_map, str(pa))
-    lb = rm.to_lafan1(B) if rm else B
-    if not a.no_align:
-        lb = _align_start(la, lb, a.frames)
     n = a.frames
-    sk = la.skeleton
-    rot = np.concatenate([la.rotations, np.repeat(la.rotations[-1:], n, 0), lb.rotations])
-    pos = np.concatenate([la.positions, np.repeat(la.positions[-1:], n, 0), lb.positions])
-    keys = np.concatenate([np.ones(len(la), bool), np.zeros(n, bool), np.ones(len(lb), bool)])
     name = f"{A.name or pa.stem}_to_{B.name or pb.stem}"
     meta = {k: v for k, v in A.meta.items() if k not in ("animation", "animation_name", "animation_path", "inbetween")}
-    joined = Clip(sk, quat.unroll(rot), pos, fps=la.fps, keys=keys, name=name, source=str(pa), meta=meta)
-    filled, rep = Inbetweener(a.model).fill(joined, sigma=a.sigma, seed=a.seed, blend=not a.no_blend, foot_ik=not a.no_foot_ik)
-    # on the source rig, B as it is joined: moved to continue A (carried back from LaFAN1), or as authored
-    b_src = B if (rm is None or a.no_align) else rm.from_lafan1(lb, like=B)
-    original = joined if rm is None else Clip(A.skeleton, np.concatenate([A.rotations, np.repeat(A.rotations[-1:], n, 0), b_src.rotations]),
-                                              np.concatenate([A.positions, np.repeat(A.positions[-1:], n, 0), b_src.positions]),
-                                              fps=A.fps, keys=keys, name=joined.name, source=str(pa), meta=meta)
-    out = _back(filled, rm, original)
+    out = transition_clip(A, B, n, Inbetweener(a.model), rig_map=a.rig_map, align=not a.no_align, name=name,
+                          source=str(pa), meta=meta, sigma=a.sigma, seed=a.seed, blend=not a.no_blend,
+                          foot_ik=not a.no_foot_ik)
     if a.only_transition:
         out = out.slice(len(A) - 1, len(A) + n + 1)
     out.meta = {**out.meta, **meta}
@@ -241,6 +225,34 @@ def cmd_transition(a) -> int:
     _write(out, out_path, **kw)
     print(f"{pa} + {n} frames + {pb} -> {out_path} ({out.num_frames} frames, {time.time() - t0:.2f} s)")
     return 0
+
+
+def transition_clip(A, B, n: int, inbetweener, rig_map=None, align: bool = True, name: str = "", source: str = "",
+                    meta=None, **fill):
+    """A, ``n`` generated frames, then B, on A's rig (the clips at one frame rate, on the
+    same rig): both carried onto LaFAN1, B moved and turned to continue A (``align``), the gap
+    filled by ``inbetweener.fill(joined, **fill)`` and the result carried back onto the rig,
+    B as it was joined. Shared by ``usdinbetween transition`` and the Blender extension."""
+    import numpy as np
+    from usdinbetween.interchange import quat
+    from usdinbetween.interchange.clip import Clip
+    meta = dict(meta or {})
+    la, rm = _to_lafan(A, rig_map, source)
+    lb = rm.to_lafan1(B) if rm else B
+    if align:
+        lb = _align_start(la, lb, n)
+    held = lambda a, b: np.concatenate([a, np.repeat(a[-1:], n, 0), b])
+    keys = np.concatenate([np.ones(len(la), bool), np.zeros(n, bool), np.ones(len(lb), bool)])
+    joined = Clip(la.skeleton, quat.unroll(held(la.rotations, lb.rotations)), held(la.positions, lb.positions),
+                  fps=la.fps, keys=keys, name=name, source=source, meta=meta)
+    filled, _ = inbetweener.fill(joined, **fill)
+    if rm is None:
+        original = joined
+    else:   # on the source rig, B as it is joined: moved to continue A (carried back from LaFAN1), or as authored
+        b_src = rm.from_lafan1(lb, like=B) if align else B
+        original = Clip(A.skeleton, held(A.rotations, b_src.rotations), held(A.positions, b_src.positions),
+                        fps=A.fps, keys=keys, name=name, source=source, meta=meta)
+    return _back(filled, rm, original)
 
 
 def _align_start(la, lb, n):

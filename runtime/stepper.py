@@ -37,7 +37,6 @@ import json
 import math
 import warnings
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
