@@ -33,7 +33,7 @@ from usdinbetween.interchange.skeleton import lafan1
 
 from .splits import SPLITS
 from .model import (FEATURE_LAYOUT_VERSION, NJ, Critics, Generator, ModelConfig, critic_features,
-                    param_count, torch_fk)
+                    interp_step, param_count, torch_fk, velocity_step)
 
 @dataclass
 class TrainConfig:
@@ -171,17 +171,15 @@ def compute_stats(rot, root, contacts, max_offset: int = 30, delta_interp: bool 
     if delta_interp:
         t0 = np.clip(t0, 1 if delta_base == "velocity" else 0, W - 2)
         t1 = np.maximum(t1, t0 + 1)
-        f = 1.0 / (t1 - t0)
-        cur, tq = rot[idx, t0].astype(np.float64), rot[idx, t1].astype(np.float64)
-        ref_q = quat.slerp(cur, tq, f[:, None])
-        ref_r = root[idx, t0] + (root[idx, t1] - root[idx, t0]) * f[:, None]
-        if delta_base == "velocity":       # numpy twin of model.velocity_step
-            keep = (base_decay * (1.0 - f))[:, None]
-            prev = rot[idx, t0 - 1].astype(np.float64)
-            prev = prev * np.where(quat.dot(prev, cur)[..., None] < 0, -1.0, 1.0)
-            ref_q = ref_q + keep[..., None] * (cur - prev - (ref_q - cur))
-            ref_q /= np.linalg.norm(ref_q, axis=-1, keepdims=True)
-            ref_r = ref_r + keep * (root[idx, t0] - root[idx, t0 - 1] - (ref_r - root[idx, t0]))
+        # the base step of the model itself (model.interp_step / model.velocity_step), float64
+        T = lambda x: torch.from_numpy(np.ascontiguousarray(x, dtype=np.float64))
+        cur, cur_r, tq, tr = T(rot[idx, t0]), T(root[idx, t0]), T(rot[idx, t1]), T(root[idx, t1])
+        tta = T(t1 - t0)
+        if delta_base == "velocity":
+            ref_q, ref_r = velocity_step(cur, T(rot[idx, t0 - 1]), cur_r, T(root[idx, t0 - 1]), tq, tr, tta, base_decay)
+        else:
+            ref_q, ref_r = interp_step(cur, cur_r, tq, tr, tta)
+        ref_q, ref_r = ref_q.numpy(), ref_r.numpy()
         ref_q *= np.where(quat.dot(ref_q, rot[idx, t0 + 1])[..., None] < 0, -1.0, 1.0)
         out = np.concatenate([(rot[idx, t0 + 1] - ref_q).reshape(n, NJ * 4), root[idx, t0 + 1] - ref_r], axis=-1)
 
