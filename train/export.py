@@ -39,17 +39,15 @@ import torch
 from usdinbetween.interchange.errors import InputError, ModelError
 from usdinbetween.interchange.skeleton import lafan1
 
+from usdinbetween.runtime import stepper
+
 from .model import FEATURE_LAYOUT_VERSION, PLU, Generator, ModelConfig
 
+# the contract's names are the runtime's (one place): contract 2 adds prev_rot for the velocity base step
 CONTRACT_VERSION = 1
-INPUTS = ["rot", "root", "prev_root", "contacts", "target_rot", "target_root", "tta", "noise", "h", "c"]
-# contract 2: the velocity base step also reads the previous frame's rotations
-CONTRACT_INPUTS = {1: INPUTS, 2: INPUTS + ["prev_rot"]}
-
-
-def contract_of(gen: Generator) -> int:
-    return 2 if gen.uses_prev_rot else CONTRACT_VERSION
-OUTPUTS = ["next_rot", "next_root", "next_contacts", "h_out", "c_out"]
+CONTRACT_INPUTS = {v: list(names) for v, names in stepper.CONTRACTS.items()}
+INPUTS = CONTRACT_INPUTS[CONTRACT_VERSION]
+OUTPUTS = list(stepper.OUTPUTS)
 LICENSE = ("CC BY-NC 4.0, inherited from the Bandai Namco Research Motion Dataset (Kobayashi et al. 2023, "
            "arXiv:2306.08861): non-commercial use only, with credit")
 CMU_ACKNOWLEDGEMENT = ("The data used in this project was obtained from mocap.cs.cmu.edu. The database was created "
@@ -72,6 +70,11 @@ def license_of(split: str) -> str:
         text += ("; also trained on the CMU Graphics Lab Motion Capture Database (cgspeed Daz-friendly BVH release, "
                  "free for all uses, not for resale): " + CMU_ACKNOWLEDGEMENT)
     return text
+
+
+def contract_of(gen: Generator) -> int:
+    """The contract version of ``gen``'s step graph: 2 when its base step reads prev_rot."""
+    return 2 if gen.uses_prev_rot else CONTRACT_VERSION
 
 
 class ClipPLU(torch.nn.Module):
