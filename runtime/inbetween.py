@@ -20,7 +20,11 @@ rotation in degrees) from the last generated frame to the key, next to the typic
 frame-to-frame motion of the transition; and the arrival residual, the difference between
 the key and the model's own prediction of it (one more step). ``blend`` (on by default)
 spreads that residual over the last ``blend_frames`` generated frames with a smoothstep
-ramp, so the motion runs into the key at the model's own speed instead of jumping.
+ramp, so the motion runs into the key at the model's own speed instead of jumping. Where the
+frame after the key is authored too (a key that starts a clip, as in ``usdinbetween
+transition``), the key's own velocity is known and the blend also matches it
+(:func:`match_key_velocity`): the motion runs into the key at the speed it leaves it, with no
+late catch-up swing or stop at the key.
 ``foot_ik`` (on by default) locks the feet during predicted contact (:mod:`.footik`).
 
 :func:`onnx_generator` wraps the batched stepper in the benchmark's generator interface
@@ -63,6 +67,7 @@ class GapReport:
     arrival_pos_cm: float            # key vs the model's own prediction of it (the residual blended away)
     arrival_rot_deg: float
     blended: bool = False
+    velocity_matched: bool = False   # the blend also matched the key's velocity (the frame after the key is authored)
     foot_ik: bool = False
     sliding_before_cm: float | None = None
     sliding_after_cm: float | None = None
@@ -105,7 +110,8 @@ class FillReport:
                  f"{g.junction_pos_cm:.2f} cm / {g.junction_rot_deg:.2f} deg (typical per frame "
                  f"{g.typical_pos_cm:.2f} cm / {g.typical_rot_deg:.2f} deg"
                  + (f", x{r:.1f}" if r is not None else "") + f"); arrival residual {g.arrival_pos_cm:.2f} cm / "
-                 f"{g.arrival_rot_deg:.2f} deg" + (" blended" if g.blended else ""))
+                 f"{g.arrival_rot_deg:.2f} deg" + (" blended" if g.blended else "")
+                 + (", at the key's velocity" if g.velocity_matched else ""))
             if g.sliding_before_cm is not None:
                 s += f"; foot sliding {g.sliding_before_cm:.2f} -> {g.sliding_after_cm:.2f} cm/contact frame"
             lines.append(s)
@@ -167,6 +173,42 @@ def blend_residual(rot, root, key_rot, key_root, pred_rot, pred_root, frames: in
     return rot, root
 
 
+def key_velocity(key_rot, next_rot, key_root, next_root, step: float = 1.0):
+    """The velocity at a key from the frame after it, per model frame (``step`` source frames):
+    ``(rot (J, 3), root (3,))``, each joint's local rotation ``inv(key) * next`` as a scaled
+    angle-axis vector, and the root's translation, both times ``step``."""
+    d = quat.inv_mul(quat.normalize(key_rot), quat.normalize(next_rot))
+    return (quat.to_scaled_angle_axis(d) * float(step),
+            (np.asarray(next_root, dtype=np.float64) - np.asarray(key_root, dtype=np.float64)) * float(step))
+
+
+def match_key_velocity(rot, root, key_rot, key_root, vel_rot, vel_root, frames: int):
+    """Make the step from the last frame of a generated transition ``rot`` (n, J, 4) /
+    ``root`` (n, 3) into the key equal the key's own velocity ``vel_rot`` (J, 3) / ``vel_root``
+    (3,) (:func:`key_velocity`). The velocity residual r (the key's velocity minus the last
+    step's) is taken out of frame ``n - d`` (d = 1 .. ``frames`` frames before the key) with
+    the weight h(d) = d (1 - (d - 1) / frames)^2: h(1) = 1 (the last step becomes the key's
+    velocity), and the correction fades to 0 with zero slope ``frames + 1`` frames out, so
+    the frames before it and the key itself are not moved. Rotations: per joint, the last
+    frame is ``rot * exp(-h r)`` in the joint's local frame (exact to first order in r)."""
+    rot = np.array(rot, dtype=np.float64, copy=True)
+    root = np.array(root, dtype=np.float64, copy=True)
+    n = rot.shape[0]
+    k = int(min(max(frames, 0), n))
+    if k == 0:
+        return rot, root
+    d = np.arange(k, 0, -1, dtype=np.float64)                       # frames n-k .. n-1: k .. 1 before the key
+    h = d * (1.0 - (d - 1.0) / k) ** 2
+    kr = quat.normalize(key_rot)
+    last = quat.normalize(rot[-1])
+    last = np.where(np.sum(last * kr, axis=-1, keepdims=True) < 0, -last, last)
+    r = np.asarray(vel_rot, dtype=np.float64) - quat.to_scaled_angle_axis(quat.inv_mul(last, kr))   # (J, 3)
+    rot[n - k:] = quat.normalize(quat.mul(rot[n - k:], quat.from_scaled_angle_axis(-h[:, None, None] * r[None])))
+    r_root = np.asarray(vel_root, dtype=np.float64) - (np.asarray(key_root, dtype=np.float64) - root[-1])
+    root[n - k:] -= h[:, None] * r_root[None]
+    return rot, root
+
+
 def check_lafan1_clip(clip, fps=None) -> None:
     """Refuse a clip that is not on the LaFAN1 skeleton or has no usable frame rate (any
     positive rate is fine: the in-betweener resamples; ``fps`` is ignored)."""
@@ -199,10 +241,12 @@ class Inbetweener:
         return self.stepper.context_frames
 
     def transition(self, context_rot, context_root, target_rot, target_root, n: int, sigma: float = 0.0,
-                   seed=None, blend: bool = True, context_contacts=None):
+                   seed=None, blend: bool = True, context_contacts=None, target_velocity=None):
         """One transition in world space: ``(rot (n, 22, 4), root (n, 3), contacts (n, 4),
         arrival)`` with ``arrival = (pred_rot, pred_root)`` the model's prediction of the
-        target (before any blend)."""
+        target (before any blend). ``target_velocity``: the target's own velocity
+        ``(rot (22, 3), root (3,))`` per model frame (:func:`key_velocity`), matched on arrival
+        when given (with ``blend``)."""
         st = self.stepper
         h = st.start(context_rot, context_root, target_rot, target_root, n, sigma=sigma, seed=seed,
                      context_contacts=context_contacts)
@@ -211,6 +255,9 @@ class Inbetweener:
         if blend:
             rot, root = blend_residual(rot, root, check_quats(target_rot, "target_rot"), target_root,
                                        pred.rot, pred.root, self.blend_frames)
+            if target_velocity is not None:
+                rot, root = match_key_velocity(rot, root, check_quats(target_rot, "target_rot"), target_root,
+                                               target_velocity[0], target_velocity[1], self.blend_frames)
         return rot, root, con, (pred.rot, pred.root)
 
     def fill(self, clip, sigma: float = 0.0, seed=None, blend: bool = True, foot_ik: bool = True, progress=None):
@@ -287,13 +334,20 @@ class Inbetweener:
             ap = float(np.linalg.norm(global_positions(key_rot, pos[b], parents)
                                       - global_positions(p_rot, pred_lp, parents), axis=-1).mean())
             ar = float(_quat_angle_deg(key_rot, p_rot).mean())
+            matched = bool(blend and b + 1 < T and keys[b + 1])
             if blend:
                 w_rot[gen], w_pos[gen, 0] = blend_residual(g_rot, g_root, key_rot, pos[b, 0], p_rot, p_root,
                                                            self.blend_frames)
+            if matched:   # the frame after the key is authored: arrive at the key's own velocity
+                v_rot, v_root = key_velocity(key_rot, check_quats(rot[b + 1], f"{where}: key frame {b + 1} rotations"),
+                                             pos[b, 0], pos[b + 1, 0], step)
+                w_rot[gen], w_pos[gen, 0] = match_key_velocity(w_rot[gen], w_pos[gen, 0], key_rot, pos[b, 0],
+                                                               v_rot, v_root, self.blend_frames)
             gr = GapReport(start=s, key=b, frames=b - s, context=c, junction_pos_cm=0.0, junction_rot_deg=0.0,
                            junction_pos_cm_unblended=float(dp0[-1]), junction_rot_deg_unblended=float(dr0[-1]),
                            typical_pos_cm=float(np.median(dp0[:-1])), typical_rot_deg=float(np.median(dr0[:-1])),
-                           arrival_pos_cm=ap, arrival_rot_deg=ar, blended=bool(blend), model_frames=n)
+                           arrival_pos_cm=ap, arrival_rot_deg=ar, blended=bool(blend), velocity_matched=matched,
+                           model_frames=n)
             # contacts over the window: the model's where it predicted them, else from foot speeds;
             # on generated frames also the feet that are low and nearly still (footik.planted)
             w_gpos = global_positions(w_rot, w_pos, parents)

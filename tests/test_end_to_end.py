@@ -166,3 +166,24 @@ def test_transition_between_two_clips(tmp_path, model):
     only = tmp_path / "only.bvh"
     assert main(["transition", str(a), str(b), "--frames", "30", "-o", str(only), "--only-transition"]) == 0
     assert read_bvh(only).num_frames == 32
+
+
+def test_transition_at_24_fps_runs_into_the_key_at_its_speed(model):
+    # at a film rate the gap is generated on the model's 30 fps grid and resampled; B's first
+    # frame is followed by B's own, so the blend matches B's velocity there: the root enters B at
+    # the speed it leaves it (within 10 %), and no joint changes speed at the key by more than the
+    # capture ever does from one frame to the next
+    from usdinbetween.interchange.resample import resample
+    from usdinbetween.runtime.cli import transition_clip
+    from usdinbetween.runtime.inbetween import Inbetweener
+    walk = resample(read_bvh(WALK), 24.0)
+    ab = transition_clip(walk.slice(0, 64), walk.slice(96, 160), 24, Inbetweener(model))
+    k = 64 + 24                                                       # B's first frame
+    p = ab.positions[:, 0]
+    v_in, v_out = p[k] - p[k - 1], p[k + 1] - p[k]
+    assert np.linalg.norm(v_in - v_out) < 0.1 * np.linalg.norm(v_out)
+    _, g = clip_fk(ab)
+    _, gw = clip_fk(walk)
+    change = np.abs(np.linalg.norm(g[k + 1] - g[k], axis=-1) - np.linalg.norm(g[k] - g[k - 1], axis=-1)).max()
+    capture = np.abs(np.diff(np.linalg.norm(np.diff(gw, axis=0), axis=-1), axis=0)).max()
+    assert change < capture

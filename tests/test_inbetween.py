@@ -13,7 +13,8 @@ from usdinbetween.interchange.errors import InputError
 from usdinbetween.interchange.kinematics import fk
 from usdinbetween.interchange.skeleton import Skeleton, lafan1
 from usdinbetween.runtime import footik
-from usdinbetween.runtime.inbetween import Inbetweener, blend_residual, gaps_of, onnx_generator
+from usdinbetween.runtime.inbetween import (Inbetweener, blend_residual, gaps_of, key_velocity, match_key_velocity,
+                                            onnx_generator)
 from usdinbetween.runtime.stepper import Stepper
 
 SK = lafan1()
@@ -102,6 +103,56 @@ def test_blend_residual_ramp():
     ang = quat.to_angle_axis(r[6:, 3])[0]
     np.testing.assert_allclose(ang / 0.3, w, atol=1e-9)         # rotations follow the same ramp
     np.testing.assert_allclose(w, [0.104, 0.352, 0.648, 0.896], atol=1e-9)  # smoothstep(i / 5)
+
+
+def test_match_key_velocity_hand_computed():
+    # four frames standing still, then a key 6 cm ahead and 0.3 rad turned about y, leaving at
+    # 1 cm and 0.1 rad per frame: the last step must become the key's velocity, h(2) = 0.5,
+    # h(1) = 1, and here (one axis, straight line) the tail comes out exactly linear
+    n, J = 4, 22
+    y = np.array([0.0, 1.0, 0.0])
+    rot, root = quat.identity((n, J)), np.zeros((n, 3))
+    key_rot = quat.from_angle_axis(np.full(J, 0.3), y)
+    key_root = np.array([6.0, 0.0, 0.0])
+    v_rot, v_root = np.tile(0.1 * y, (J, 1)), np.array([1.0, 0.0, 0.0])
+    r, p = match_key_velocity(rot, root, key_rot, key_root, v_rot, v_root, 2)
+    np.testing.assert_allclose(p[:, 0], [0.0, 0.0, 2.5, 5.0], atol=1e-12)
+    np.testing.assert_array_equal(r[:2], rot[:2])                     # before the correction: unchanged
+    ang, axis = quat.to_angle_axis(r[2:])
+    np.testing.assert_allclose(ang, [[0.1] * J, [0.2] * J], atol=1e-12)
+    np.testing.assert_allclose(axis, np.broadcast_to(y, axis.shape), atol=1e-12)
+    # a tail that already arrives at the key's velocity is left as it is
+    lin = np.zeros((n, 3))
+    lin[:, 0] = [2.0, 3.0, 4.0, 5.0]
+    _, p2 = match_key_velocity(rot, lin, key_rot, key_root, v_rot, v_root, 3)
+    np.testing.assert_allclose(p2, lin, atol=1e-12)
+    # the key's velocity per model frame from the frame after it, at 60 fps (2 source frames per model frame)
+    vr, vp = key_velocity(key_rot, quat.from_angle_axis(np.full(J, 0.35), y), key_root, key_root + [0.5, 0, 0], 2.0)
+    np.testing.assert_allclose(vr, np.tile(0.1 * y, (J, 1)), atol=1e-12)
+    np.testing.assert_allclose(vp, [1.0, 0.0, 0.0])
+
+
+def test_fill_arrives_at_the_velocity_of_an_authored_key(tiny_onnx, make_clip):
+    # key 40 is followed by key 41: the root runs into key 40 at the speed it leaves it (C1; other
+    # frame rates: tests/test_end_to_end.py); a key with no authored frame after it is not matched
+    T, ctx, key = 44, list(range(10)), 40
+    clip = make_clip(T, 5, keys=ctx + [key, key + 1, key + 2])
+    ib = Inbetweener(tiny_onnx, blend_frames=8)
+    out, rep = ib.fill(clip, foot_ik=False)
+    p = out.root_positions
+    v_in, v_out = p[key] - p[key - 1], p[key + 1] - p[key]
+    assert np.linalg.norm(v_out) > 0.05
+    np.testing.assert_allclose(v_in, v_out, atol=1e-9)
+    assert rep.gaps[0].velocity_matched and "at the key's velocity" in rep.text()
+    raw, r0 = ib.fill(clip.copy(keys=np.isin(np.arange(T), ctx + [key])), foot_ik=False)
+    assert not r0.gaps[0].velocity_matched
+    q = raw.root_positions
+    assert np.linalg.norm((q[key] - q[key - 1]) - v_out) > 0.05      # the untrained model alone does not
+    np.testing.assert_array_equal(out.rotations[:key - 8], raw.rotations[:key - 8])   # nor is anything earlier moved
+    # the single-transition API takes the key's velocity the same way
+    v = key_velocity(clip.rotations[key], clip.rotations[key + 1], p[key], p[key + 1])
+    rot, root, _, _ = ib.transition(clip.rotations[:10], p[:10], clip.rotations[key], p[key], 30, target_velocity=v)
+    np.testing.assert_allclose(p[key] - root[-1], v_out, atol=1e-9)
 
 
 def test_blend_only_changes_the_frames_before_the_key(tiny_onnx, make_clip):
