@@ -145,6 +145,13 @@ def _motion(rot, lpos, parents):
     return dp, dr
 
 
+def _grid_key(x) -> int:
+    """A model-grid frame's position on the source's frame axis, to 1e-6 frames: a later gap whose
+    context falls on an earlier gap's grid (keys on the 30 fps grid at 24, 25, 60 fps ...) takes
+    the frames generated there instead of resampling them back from the source's frames."""
+    return int(round(float(x) * 1e6))
+
+
 def smoothstep(x):
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3.0 - 2.0 * x)
@@ -226,13 +233,16 @@ def check_lafan1_clip(clip, fps=None) -> None:
 
 class Inbetweener:
     """Fills gaps between keys with a :class:`Stepper`. ``model_path`` None: the installed
-    default model. ``blend_frames``: length of the residual ramp before each key;
-    ``ik_blend``: frames over which the foot locks fade in and out."""
+    default model. ``blend_frames``: length of the residual ramp before each key (and of the
+    velocity match); ``ik_blend``: frames over which the foot locks fade in and out;
+    ``match_velocity``: match the key's velocity where the frame after it is authored."""
 
     def __init__(self, model_path=None, threads: int | None = None, blend_frames: int = DEFAULT_BLEND_FRAMES,
-                 ik_blend: int = 2, contact_threshold: float = footik.THRESHOLD, stepper: Stepper | None = None):
+                 ik_blend: int = 2, contact_threshold: float = footik.THRESHOLD, stepper: Stepper | None = None,
+                 match_velocity: bool = True):
         self.stepper = stepper if stepper is not None else Stepper(model_path, threads=threads)
         self.blend_frames = int(blend_frames)
+        self.match_velocity = bool(match_velocity)
         self.ik_blend = int(ik_blend)
         self.contact_threshold = float(contact_threshold)
 
@@ -296,6 +306,7 @@ class Inbetweener:
         report = FillReport(sigma=float(sigma), seed=seed if not isinstance(seed, np.random.Generator) else None,
                             model=str(st.path))
         P = st.context_frames
+        grid = {}   # the model-grid frames generated so far, by source-frame position (see _grid_key)
         for s, b in gaps_of(keys):
             a = s - 1
             n, step = resample.gap_plan(a, b, clip.fps, st.fps)
@@ -318,6 +329,10 @@ class Inbetweener:
             near = resample.nearest_frames(cx, T)
             cc = contacts_from_positions(global_positions(c_rot, c_pos, parents))
             cc[predicted[near]] = contacts[near][predicted[near]]
+            for i, x in enumerate(cx):   # context on an earlier gap's grid: its generated frames themselves
+                hit = grid.get(_grid_key(x))
+                if hit is not None:
+                    c_rot[i], c_pos[i], cc[i] = hit
             g_rot, g_root, g_con, (p_rot, p_root) = self.transition(
                 c_rot, c_pos[:, 0], rot[b], pos[b, 0], n, sigma=sigma, seed=rng, blend=False,
                 context_contacts=cc)
@@ -334,7 +349,7 @@ class Inbetweener:
             ap = float(np.linalg.norm(global_positions(key_rot, pos[b], parents)
                                       - global_positions(p_rot, pred_lp, parents), axis=-1).mean())
             ar = float(_quat_angle_deg(key_rot, p_rot).mean())
-            matched = bool(blend and b + 1 < T and keys[b + 1])
+            matched = bool(blend and self.match_velocity and b + 1 < T and keys[b + 1])
             if blend:
                 w_rot[gen], w_pos[gen, 0] = blend_residual(g_rot, g_root, key_rot, pos[b, 0], p_rot, p_root,
                                                            self.blend_frames)
@@ -371,6 +386,8 @@ class Inbetweener:
             rot[s:b], pos[s:b] = resample.sample_frames(w_rot, w_pos, u + (c - 1))
             un = resample.nearest_frames(u, n + 2)
             contacts[s:b] = w_con[c - 1:][un]
+            for i in range(n):
+                grid[_grid_key(a + step * (i + 1))] = (w_rot[c + i].copy(), w_pos[c + i].copy(), w_con[c + i].copy())
             predicted[s:b] = True
             valid[s:b] = True
             report.gaps.append(gr)

@@ -146,6 +146,7 @@ def test_fill_arrives_at_the_velocity_of_an_authored_key(tiny_onnx, make_clip):
     assert rep.gaps[0].velocity_matched and "at the key's velocity" in rep.text()
     raw, r0 = ib.fill(clip.copy(keys=np.isin(np.arange(T), ctx + [key])), foot_ik=False)
     assert not r0.gaps[0].velocity_matched
+    assert not Inbetweener(tiny_onnx, match_velocity=False).fill(clip, foot_ik=False)[1].gaps[0].velocity_matched
     q = raw.root_positions
     assert np.linalg.norm((q[key] - q[key - 1]) - v_out) > 0.05      # the untrained model alone does not
     np.testing.assert_array_equal(out.rotations[:key - 8], raw.rotations[:key - 8])   # nor is anything earlier moved
