@@ -386,7 +386,7 @@ def _model_options(p):
     p.add_argument("--rig-map", default=None, help="preset name or JSON map (default: chosen by joint names)")
     p.add_argument("--sigma", type=float, default=0.0, help="target noise for variety (paper: 0.5; 0 = deterministic)")
     p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--no-blend", action="store_true", help="do not spread the residual at each key over the last frames")
+    p.add_argument("--no-blend", action="store_true", help="do not blend into the keys (neither the residual at each key nor its velocity)")
     p.add_argument("--no-foot-ik", action="store_true", help="do not lock feet during predicted contacts")
 
 

@@ -4,7 +4,9 @@ context frames, a 30-frame gap and the key (plus the frame after it, so the key'
 acceleration is defined), and is filled by ``Inbetweener.fill``.
 
 - arrival: the mean joint acceleration (cm/frame^2, world positions) of the last two generated
-  frames and the key frame, for the model, the interpolation baseline and the ground truth;
+  frames and the key frame, for the model, the interpolation baseline and the ground truth (the
+  frame after the key is authored, so the blend also matches the key's velocity;
+  ``--no-velocity-match``: as for a key whose next frame is not);
 - foot sliding: horizontal foot travel per frame on the model's predicted contacts after the
   foot lock, against the ground truth's on its own contacts; and the travel of the model's
   (and interpolation's) feet on the frames where the ground truth's feet are planted.
@@ -49,12 +51,14 @@ def main():
     ap.add_argument("--model", default=None)
     ap.add_argument("--windows", type=int, default=300)
     ap.add_argument("--in-place", action="store_true")
+    ap.add_argument("--no-velocity-match", action="store_true",
+                    help="blend the arrival residual only, as for a key whose next frame is not authored")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     w = load_windows(a.data, a.split, "test", cache_dir=a.cache, progress=False)
     if a.in_place:
         w = in_place_windows(w)
-    ib = Inbetweener(a.model)
+    ib = Inbetweener(a.model, match_velocity=not a.no_velocity_match)
     sk = lafan1()
     idx = np.linspace(0, len(w) - 1, min(a.windows, len(w))).astype(int)
     acc = {"model": [], "interp": [], "ground_truth": []}
@@ -83,6 +87,7 @@ def main():
             slide_interp_gtc.append(foot_sliding(gp["interp"], gt_con, frames=gap))
             bar.update(1)
     res = {"windows": len(idx), "split": a.split, "in_place": a.in_place, "transition": N,
+           "velocity_match": not a.no_velocity_match,
            "model": a.model or "default",
            "arrival_acceleration_cm_per_frame2": {k: float(np.mean(v)) for k, v in acc.items()},
            "arrival_ratio_to_ground_truth": {k: float(np.mean(v) / np.mean(acc["ground_truth"])) for k, v in acc.items()},
