@@ -224,3 +224,38 @@ def test_longer_windows_train_longer_transitions_and_the_model_says_so(dataset, 
     assert metadata(generator_from_checkpoint(ck), ck)["max_transition"] == 45
     with pytest.raises(InputError, match="--window 50"):
         _train(dataset, run, "--iterations", "3", "--window", "50", "--trans-max", "39")
+
+
+def test_feet_speed_by_hand():
+    # LeftFoot (joint 3) steps 3 cm along x, then 10 cm up and 4 cm along z, while the root moves 5 cm
+    # per frame along x: relative to the root it steps (-2, 0) then (-5, 4) horizontally (the lift is not
+    # travel); RightFoot moves with the root: no travel of its own
+    x = torch.zeros(1, 3, 22, 3)
+    x[0, 1, 3, 0] = 3.0
+    x[0, 2, 3] = torch.tensor([3.0, 10.0, 4.0])
+    x[0, :, 7, 0] = torch.tensor([0.0, 5.0, 10.0])    # RightFoot moving with the root
+    x[0, :, 0, 0] = torch.tensor([0.0, 5.0, 10.0])
+    s = loop.feet_speed(x)
+    assert s.shape == (1, 2)
+    # root moves 5 cm/frame in x: LeftFoot relative to it steps (-2, 0) then (-5, 4)
+    assert float(s[0, 0]) == pytest.approx((2.0 + np.hypot(5.0, 4.0)) / 2, abs=1e-3)
+    assert float(s[0, 1]) == pytest.approx(0.0, abs=1e-3)
+
+
+def test_foot_speed_loss_is_trained_and_fixed_for_the_run(dataset, tmp_path):
+    run = tmp_path / "fs"
+    assert _train(dataset, run, "--iterations", "2", "--delta-interp", "--w-foot-speed", "0.5") == 0
+    import json
+    rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert all(r["foot_speed"] > 0 for r in rows if "foot_speed" in r) and any("foot_speed" in r for r in rows)
+    ck = loop.load_checkpoint(run / "checkpoint.pt")
+    assert "foot_speed" in ck["loss_scale"] and ck["config"]["w_foot_speed"] == 0.5
+    with pytest.raises(InputError, match="--w-foot-speed 0.0"):
+        _train(dataset, run, "--iterations", "3", "--delta-interp", "--w-foot-speed", "0.0")
+    assert _train(dataset, tmp_path / "plain", "--iterations", "2", "--delta-interp") == 0
+    rows = [json.loads(x) for x in (tmp_path / "plain" / "metrics.jsonl").read_text().splitlines()]
+    assert not any("foot_speed" in r for r in rows)
+    # the same seed and data: the weights differ only through the term's gradient
+    w0 = loop.load_checkpoint(tmp_path / "plain" / "checkpoint.pt")["generator"]
+    w1 = ck["generator"]
+    assert max(float((w0[k] - w1[k]).abs().max()) for k in w0 if w0[k].is_floating_point()) > 0

@@ -31,6 +31,7 @@ from usdinbetween.interchange.kinematics import fk
 from usdinbetween.interchange.progress import Progress
 from usdinbetween.interchange.skeleton import lafan1
 
+from .metrics import FEET
 from .splits import SPLITS
 from .model import (FEATURE_LAYOUT_VERSION, NJ, Critics, Generator, ModelConfig, critic_features,
                     interp_step, param_count, torch_fk, velocity_step)
@@ -60,6 +61,7 @@ class TrainConfig:
     w_pos: float = 0.5
     w_contact: float = 0.1
     w_adv: float = 0.1
+    w_foot_speed: float = 0.0          # > 0: L1 between the feet's mean speed relative to the root over the transition and the capture's (not in the paper)
     adversarial: bool = True
     mirror: bool = True
     sigma: float = 0.5                 # target noise std (sampled once per transition)
@@ -105,6 +107,14 @@ def mirror_batch(rot, root, contacts, swap):
     root = root * root.new_tensor([1.0, 1.0, -1.0])
     contacts = contacts[..., [2, 3, 0, 1]]
     return rot, root, contacts
+
+
+def feet_speed(gpos):
+    """(B, n, J, 3) global positions -> (B, 2): each foot's mean horizontal speed relative to
+    the root over the frames (cm per frame), as the benchmark's feet speed (metrics.FEET)."""
+    rel = gpos[:, :, list(FEET)] - gpos[:, :, :1]
+    d = torch.diff(rel[..., [0, 2]], dim=1)
+    return torch.sqrt((d * d).sum(-1) + 1e-8).mean(1)
 
 
 def in_place(rot, root, offsets, parents):
@@ -436,6 +446,10 @@ class Trainer:
             "pos": (gpos - gt_gpos).abs().sum(dim=(-1, -2)).mean(),
             "contact": (cc - gt_c).abs().sum(-1).mean(),
         }
+        if cfg.w_foot_speed > 0:
+            _, last = torch_fk(r[:, n_past - 1:n_past], p[:, n_past - 1:n_past], off, self.gen.parents)
+            terms["foot_speed"] = (feet_speed(torch.cat([last, gpos], 1)) - feet_speed(torch.cat([last, gt_gpos], 1))
+                                   ).abs().sum(-1).mean()
         fake_seq = None
         if cfg.adversarial:
             ctx = slice(0, n_past)
@@ -463,6 +477,8 @@ class Trainer:
             return terms, fake, real
         total = (cfg.w_quat * terms["quat"] * self.loss_scale["quat"] + cfg.w_root * terms["root"] * self.loss_scale["root"]
                  + cfg.w_pos * terms["pos"] * self.loss_scale["pos"] + cfg.w_contact * terms["contact"] * self.loss_scale["contact"])
+        if "foot_speed" in terms:
+            total = total + cfg.w_foot_speed * terms["foot_speed"] * self.loss_scale.get("foot_speed", 1.0)
         log = {k: float(v.detach()) for k, v in terms.items()}
         if cfg.adversarial:
             # the generator's adversarial term goes through the plain module: critic
