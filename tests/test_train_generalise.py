@@ -259,3 +259,26 @@ def test_foot_speed_loss_is_trained_and_fixed_for_the_run(dataset, tmp_path):
     w0 = loop.load_checkpoint(tmp_path / "plain" / "checkpoint.pt")["generator"]
     w1 = ck["generator"]
     assert max(float((w0[k] - w1[k]).abs().max()) for k in w0 if w0[k].is_floating_point()) > 0
+
+
+def test_time_warp_samples_between_frames():
+    # a ramp is reproduced exactly at fractional frames; the last frame is reachable
+    a = torch.arange(10.0).reshape(1, 10, 1).repeat(2, 1, 3)
+    out = loop.time_warp(a, np.array([0.0, 1.5, 8.25, 9.0]))
+    assert out.shape == (2, 4, 3)
+    np.testing.assert_allclose(out[0, :, 0].numpy(), [0.0, 1.5, 8.25, 9.0], atol=1e-6)
+
+
+def test_time_warped_batches_are_valid_motion(dataset, tmp_path):
+    t = loop.Trainer(loop.TrainConfig(data=str(dataset), split="bandai", run=str(tmp_path / "tw"),
+                                      cache=str(tmp_path / "cache"), batch=8, timewarp_p=1.0, timewarp_max=1.33,
+                                      threads=1, model=ModelConfig(hidden=16).to_dict()))
+    t.load_data()
+    t.build()
+    W = t.data[0].shape[1]
+    for _ in range(6):
+        r, p, c, n_past, L = t.sample()
+        assert r.shape[1] == n_past + L + 1 <= W
+        np.testing.assert_allclose(r.norm(dim=-1).numpy(), 1.0, atol=1e-5)
+        assert set(np.unique(c.numpy())) <= {0.0, 1.0}
+    assert torch.isfinite(p).all()

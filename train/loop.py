@@ -68,6 +68,8 @@ class TrainConfig:
     bf16: bool = False                 # bfloat16 autocast for the matrix products (AMX on recent x86 CPUs)
     balance: float = 0.0               # 0: windows uniformly; 1: each data set (top-level folder) equally often (not in the paper)
     inplace_p: float = 0.0             # share of training windows with the horizontal root motion removed (not in the paper)
+    timewarp_p: float = 0.0            # share of batches played back at another speed (not in the paper)
+    timewarp_max: float = 1.33         # speeds drawn log-uniformly in [1 / max, max]
     ckpt_minutes: float = 3.0
     keep_at: str = ""                  # comma-separated iterations whose checkpoints are kept as checkpoint-<it>.pt
     log_every: int = 50
@@ -107,6 +109,15 @@ def mirror_batch(rot, root, contacts, swap):
     root = root * root.new_tensor([1.0, 1.0, -1.0])
     contacts = contacts[..., [2, 3, 0, 1]]
     return rot, root, contacts
+
+
+def time_warp(a, x):
+    """Frames of ``a`` (B, W, ...) at fractional positions ``x`` (n,), linearly between the two
+    frames around each (quaternions: normalise afterwards; windows are sign-continuous, so
+    neighbouring frames lie in one hemisphere)."""
+    i0 = np.minimum(np.floor(x).astype(np.int64), a.shape[1] - 2)
+    w = torch.as_tensor(x - i0, dtype=a.dtype, device=a.device).reshape((1, -1) + (1,) * (a.dim() - 2))
+    return a[:, i0] * (1 - w) + a[:, i0 + 1] * w
 
 
 def feet_speed(gpos):
@@ -408,18 +419,27 @@ class Trainer:
         if cfg.past_min < cfg.n_past and self.rng.random() < cfg.past_random_p:
             n_past = int(self.rng.integers(cfg.past_min, cfg.n_past + 1))
         span = n_past + L + 1
-        start = int(self.rng.integers(0, W - span + 1))
+        speed = 1.0
+        if cfg.timewarp_p > 0 and self.rng.random() < cfg.timewarp_p:
+            speed = float(np.exp(self.rng.uniform(-1.0, 1.0) * np.log(cfg.timewarp_max)))
+            speed = min(speed, (W - 1) / (span - 1))          # the warped span must fit the window
+        start = float(self.rng.uniform(0.0, (W - 1) - (span - 1) * speed)) if speed != 1.0 else \
+            int(self.rng.integers(0, W - span + 1))
         if self.window_p is None:
             idx = torch.from_numpy(self.rng.integers(0, self.n_windows, cfg.batch)).to(self.device)
         else:
             idx = torch.from_numpy(self.rng.choice(self.n_windows, cfg.batch, p=self.window_p)).to(self.device)
-        sl = slice(start, start + span)
-        r, p, c = rot[idx, sl], root[idx, sl], con[idx, sl]
+        take = (lambda a: a[idx, start:start + span]) if speed == 1.0 else \
+            (lambda a: time_warp(a[idx], start + speed * np.arange(span)))
+        r, p, c = take(rot), take(root), take(con)
         if self.inplace_data is not None:
             sel = torch.from_numpy(self.rng.random(cfg.batch) < cfg.inplace_p).to(self.device)
             ip_root, ip_con = self.inplace_data
-            p = torch.where(sel[:, None, None], ip_root[idx, sl], p)
-            c = torch.where(sel[:, None, None], ip_con[idx, sl], c)
+            p = torch.where(sel[:, None, None], take(ip_root), p)
+            c = torch.where(sel[:, None, None], take(ip_con), c)
+        if speed != 1.0:
+            r = r / r.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+            c = (c >= 0.5).to(c.dtype)
         if cfg.mirror and self.rng.random() < 0.5:
             r, p, c = mirror_batch(r, p, c, self.swap)
         return hemisphere_rule(r, n_past, n_past + L), p, c, n_past, L
