@@ -49,10 +49,10 @@ from usdinbetween.interchange.skeleton import Skeleton, lafan1
 from . import canonical
 from .footik import global_positions
 
-CONTRACT_VERSION = 1
 NJ = 22
 INPUTS = ("rot", "root", "prev_root", "contacts", "target_rot", "target_root", "tta", "noise", "h", "c")
 CONTRACTS = {1: INPUTS, 2: INPUTS + ("prev_rot",)}     # contract version -> its inputs
+SUPPORTED = " or ".join(map(str, CONTRACTS))             # for messages: "1 or 2"
 OUTPUTS = ("next_rot", "next_root", "next_contacts", "h_out", "c_out")
 META_KEY = "usdinbetween"
 UNIT_TOL = 1e-3          # quaternions with | |q| - 1 | below this are normalised, others rejected
@@ -286,7 +286,7 @@ class Stepper:
                              f"{list(OUTPUTS)}")
         raw = self._sess.get_modelmeta().custom_metadata_map.get(META_KEY)
         if raw is None:
-            raise ModelError(f"{path}: no '{META_KEY}' metadata (contract_version {CONTRACT_VERSION} expected); "
+            raise ModelError(f"{path}: no '{META_KEY}' metadata (contract_version {SUPPORTED} expected); "
                              f"export the model with `python -m usdinbetween.train export`")
         try:
             meta = json.loads(raw)
@@ -294,7 +294,7 @@ class Stepper:
             raise ModelError(f"{path}: the '{META_KEY}' metadata is not JSON") from None
         if not isinstance(meta, dict) or "contract_version" not in meta:
             raise ModelError(f"{path}: the '{META_KEY}' metadata has no contract_version "
-                             f"(this runtime needs contract_version {CONTRACT_VERSION})")
+                             f"(this runtime needs contract_version {SUPPORTED})")
         if meta["contract_version"] not in CONTRACTS:
             raise ModelError(f"{path}: model contract_version {meta['contract_version']!r}; this runtime supports "
                              f"contract_version {' and '.join(map(str, CONTRACTS))}: re-export the model or update usdinbetween")
@@ -303,7 +303,7 @@ class Stepper:
                              f"are those of contract {versions[0]}")
         for k in ("skeleton", "context_frames", "max_transition", "hidden", "noise_dim"):
             if k not in meta:
-                raise ModelError(f"{path}: the '{META_KEY}' metadata lacks '{k}' (model contract {CONTRACT_VERSION})")
+                raise ModelError(f"{path}: the '{META_KEY}' metadata lacks '{k}' (model contract {SUPPORTED})")
         joints = meta["skeleton"].get("joints") if isinstance(meta["skeleton"], dict) else None
         if joints != lafan1().names:
             raise ModelError(f"{path}: the model's skeleton is not the 22-joint LaFAN1 skeleton this runtime drives")
@@ -321,7 +321,7 @@ class Stepper:
                     (isinstance(s, int) and s == w) for s, w in zip(shp[1:], tail))
                 if ok and isinstance(shp[0], int) and shp[0] > 0:
                     raise ModelError(f"{path}: '{name}' has a fixed batch size {shp[0]}; export with a dynamic "
-                                     f"batch axis (model contract {CONTRACT_VERSION})")
+                                     f"batch axis (model contract {SUPPORTED})")
                 if not ok or a.type != "tensor(float)":
                     raise ModelError(f"{path}: '{name}' is {a.type} {shp}; the model contract expects float32 "
                                      f"{['batch'] + list(tail)}")
