@@ -157,16 +157,21 @@ def smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
+def _tail(rot, root, frames: int):
+    """Float64 copies of a transition ``rot`` (n, J, 4) / ``root`` (n, 3), ``n`` and the
+    number of its last frames a blend over ``frames`` frames changes."""
+    rot = np.array(rot, dtype=np.float64, copy=True)
+    root = np.array(root, dtype=np.float64, copy=True)
+    return rot, root, rot.shape[0], int(min(max(frames, 0), rot.shape[0]))
+
+
 def blend_residual(rot, root, key_rot, key_root, pred_rot, pred_root, frames: int):
     """Spread the arrival residual (key minus the model's prediction of the key) over the
     last ``frames`` frames of a generated transition ``rot`` (n, J, 4) / ``root`` (n, 3):
     frame i of the ramp gets the fraction smoothstep((i + 1) / (frames + 1)) of it (the key
     itself would get all of it). Rotations: the per-joint residual ``key * inv(pred)`` is
     applied partially by SLERP from the identity."""
-    rot = np.array(rot, dtype=np.float64, copy=True)
-    root = np.array(root, dtype=np.float64, copy=True)
-    n = rot.shape[0]
-    k = int(min(max(frames, 0), n))
+    rot, root, n, k = _tail(rot, root, frames)
     if k == 0:
         return rot, root
     w = smoothstep(np.arange(1, k + 1) / (k + 1.0))                    # (k,)
@@ -198,10 +203,7 @@ def match_key_velocity(rot, root, key_rot, key_root, vel_rot, vel_root, frames: 
     velocity), and the correction fades to 0 with zero slope ``frames + 1`` frames out, so
     the frames before it and the key itself are not moved. Rotations: per joint, the last
     frame is ``rot * exp(-h r)`` in the joint's local frame (exact to first order in r)."""
-    rot = np.array(rot, dtype=np.float64, copy=True)
-    root = np.array(root, dtype=np.float64, copy=True)
-    n = rot.shape[0]
-    k = int(min(max(frames, 0), n))
+    rot, root, n, k = _tail(rot, root, frames)
     if k == 0:
         return rot, root
     d = np.arange(k, 0, -1, dtype=np.float64)                       # frames n-k .. n-1: k .. 1 before the key
