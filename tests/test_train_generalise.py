@@ -271,12 +271,14 @@ def test_time_warp_samples_between_frames():
 
 def test_time_warped_batches_are_valid_motion(dataset, tmp_path):
     t = loop.Trainer(loop.TrainConfig(data=str(dataset), split="bandai", run=str(tmp_path / "tw"),
-                                      cache=str(tmp_path / "cache"), batch=8, timewarp_p=1.0, timewarp_max=1.33,
+                                      cache=str(tmp_path / "cache"), batch=8, timewarp_p=1.0, timewarp_max=3.0,
+                                      window=60, trans_min=41, trans_max=47, curriculum_epochs=0,
                                       threads=1, model=ModelConfig(hidden=16).to_dict()))
     t.load_data()
     t.build()
     W = t.data[0].shape[1]
-    for _ in range(6):
+    for _ in range(40):            # speeds up to 3x: long spans are cut to fit the window (52 and 58 of 60
+                                   # frames leave -1e-14 of room after the cut: must still sample)
         r, p, c, n_past, L = t.sample()
         assert r.shape[1] == n_past + L + 1 <= W
         np.testing.assert_allclose(r.norm(dim=-1).numpy(), 1.0, atol=1e-5)

@@ -423,7 +423,7 @@ class Trainer:
         if cfg.timewarp_p > 0 and self.rng.random() < cfg.timewarp_p:
             speed = float(np.exp(self.rng.uniform(-1.0, 1.0) * np.log(cfg.timewarp_max)))
             speed = min(speed, (W - 1) / (span - 1))          # the warped span must fit the window
-        start = float(self.rng.uniform(0.0, (W - 1) - (span - 1) * speed)) if speed != 1.0 else \
+        start = float(self.rng.uniform(0.0, max(0.0, (W - 1) - (span - 1) * speed))) if speed != 1.0 else \
             int(self.rng.integers(0, W - span + 1))
         if self.window_p is None:
             idx = torch.from_numpy(self.rng.integers(0, self.n_windows, cfg.batch)).to(self.device)
