@@ -35,7 +35,7 @@ class Settings(bpy.types.PropertyGroup):
                          description="Target noise: 0 gives the model's most likely motion; variations use 0.5 when 0")
     seed: IntProperty(name="Seed", default=0, min=0, description="Seed of the target noise")
     blend: BoolProperty(name="Blend", default=True,
-                        description="Spread the model's residual at each key over the last frames before it")
+                        description="Blend into each key: spread the model's residual over the last frames, and match the key's velocity where the frame after it is a key")
     foot_lock: BoolProperty(name="Foot Lock", default=True, description="Lock the feet while they are in contact (IK)")
     replace: BoolProperty(name="Replace Action", default=False,
                           description="Write the filled motion into the action itself instead of a new one")
