@@ -6,7 +6,8 @@ acceleration is defined), and is filled by ``Inbetweener.fill``.
 - arrival: the mean joint acceleration (cm/frame^2, world positions) of the last two generated
   frames and the key frame, for the model, the interpolation baseline and the ground truth (the
   frame after the key is authored, so the blend also matches the key's velocity;
-  ``--no-velocity-match``: as for a key whose next frame is not);
+  ``--no-velocity-match``: as for a key whose next frame is not; ``--lone-key``: the frames after
+  the key, up to the window's last frame, are generated too, as in a clip keyed every so often);
 - foot sliding: horizontal foot travel per frame on the model's predicted contacts after the
   foot lock, against the ground truth's on its own contacts; and the travel of the model's
   (and interpolation's) feet on the frames where the ground truth's feet are planted.
@@ -53,6 +54,9 @@ def main():
     ap.add_argument("--in-place", action="store_true")
     ap.add_argument("--no-velocity-match", action="store_true",
                     help="blend the arrival residual only, as for a key whose next frame is not authored")
+    ap.add_argument("--lone-key", action="store_true",
+                    help="the key stands alone: the frames after it up to the window's last frame (a second key) "
+                         "are generated too, as in a clip keyed every so many frames")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
     w = load_windows(a.data, a.split, "test", cache_dir=a.cache, progress=False)
@@ -63,23 +67,32 @@ def main():
     idx = np.linspace(0, len(w) - 1, min(a.windows, len(w))).astype(int)
     acc = {"model": [], "interp": [], "ground_truth": []}
     slide_model, slide_gt, slide_model_gtc, slide_interp_gtc = [], [], [], []
-    keys = np.zeros(KEY + 2, bool)
+    T = w.rot.shape[1] if a.lone_key else KEY + 2
+    keys = np.zeros(T, bool)
     keys[:N_PAST] = True
     keys[KEY:] = True
+    if a.lone_key:                 # the key, then a gap to the window's last frame, the next key
+        keys[KEY + 1:T - 1] = False
     with Progress(len(idx), "fill") as bar:
         for i in idx:
-            rot, root = w.rot[i, :KEY + 2], w.root[i, :KEY + 2]
+            rot, root = w.rot[i, :T], w.root[i, :T]
             gt = Clip.from_root(sk, rot, root, fps=30, keys=keys)
             filled, rep = ib.fill(gt, foot_ik=True)
             ir, iroot = baselines.interpolation(rot[None, :N_PAST], root[None, :N_PAST], rot[None, KEY], root[None, KEY], N)
             interp = gt.copy(rotations=np.concatenate([rot[:N_PAST], ir[0], rot[KEY:]]))
             interp.positions[N_PAST:KEY, 0] = iroot[0]
+            if a.lone_key:             # interpolation on to the next key as well
+                m = T - 1 - KEY - 1
+                ir2, iroot2 = baselines.interpolation(rot[None, KEY - N_PAST + 1:KEY + 1], root[None, KEY - N_PAST + 1:KEY + 1],
+                                                      rot[None, T - 1], root[None, T - 1], m)
+                interp.rotations[KEY + 1:T - 1] = ir2[0]
+                interp.positions[KEY + 1:T - 1, 0] = iroot2[0]
             gp = {"model": clip_fk(filled)[1], "interp": clip_fk(interp)[1], "ground_truth": clip_fk(gt)[1]}
             for k, p in gp.items():
                 acc[k].append(arrival_acceleration(p))
             g = rep.gaps[0]
             slide_model.append(g.sliding_after_cm)
-            gap = np.zeros(KEY + 2, bool)
+            gap = np.zeros(T, bool)
             gap[N_PAST:KEY] = True
             gt_con = foot_contacts(gp["ground_truth"])
             slide_gt.append(foot_sliding(gp["ground_truth"], gt_con, frames=gap))
@@ -87,7 +100,7 @@ def main():
             slide_interp_gtc.append(foot_sliding(gp["interp"], gt_con, frames=gap))
             bar.update(1)
     res = {"windows": len(idx), "split": a.split, "in_place": a.in_place, "transition": N,
-           "velocity_match": not a.no_velocity_match,
+           "velocity_match": not a.no_velocity_match, "lone_key": a.lone_key,
            "model": a.model or "default",
            "arrival_acceleration_cm_per_frame2": {k: float(np.mean(v)) for k, v in acc.items()},
            "arrival_ratio_to_ground_truth": {k: float(np.mean(v) / np.mean(acc["ground_truth"])) for k, v in acc.items()},
