@@ -466,14 +466,14 @@ class Trainer:
             "pos": (gpos - gt_gpos).abs().sum(dim=(-1, -2)).mean(),
             "contact": (cc - gt_c).abs().sum(-1).mean(),
         }
+        ctx_pos = None   # the context's positions: the critics' input, and the feet's start for their speed
+        if cfg.adversarial or cfg.w_foot_speed > 0:
+            _, ctx_pos = torch_fk(r[:, :n_past], p[:, :n_past], off, self.gen.parents)
         if cfg.w_foot_speed > 0:
-            _, last = torch_fk(r[:, n_past - 1:n_past], p[:, n_past - 1:n_past], off, self.gen.parents)
+            last = ctx_pos[:, -1:]
             terms["foot_speed"] = (feet_speed(torch.cat([last, gpos], 1)) - feet_speed(torch.cat([last, gt_gpos], 1))
                                    ).abs().sum(-1).mean()
-        fake_seq = None
         if cfg.adversarial:
-            ctx = slice(0, n_past)
-            _, ctx_pos = torch_fk(r[:, ctx], p[:, ctx], off, self.gen.parents)
             _, tgt_pos = torch_fk(r[:, target_index:target_index + 1], p[:, target_index:target_index + 1], off, self.gen.parents)
             fake_seq = torch.cat([ctx_pos, gpos, tgt_pos], dim=1)
             real_seq = torch.cat([ctx_pos, gt_gpos, tgt_pos], dim=1)
