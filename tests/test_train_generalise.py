@@ -272,7 +272,7 @@ def test_time_warp_samples_between_frames():
 def test_time_warped_batches_are_valid_motion(dataset, tmp_path):
     t = loop.Trainer(loop.TrainConfig(data=str(dataset), split="bandai", run=str(tmp_path / "tw"),
                                       cache=str(tmp_path / "cache"), batch=8, timewarp_p=1.0, timewarp_max=3.0,
-                                      window=60, trans_min=41, trans_max=47, curriculum_epochs=0,
+                                      window=60, trans_min=41, trans_max=47, curriculum_epochs=0, mirror=False,
                                       threads=1, model=ModelConfig(hidden=16).to_dict()))
     t.load_data()
     t.build()
@@ -283,4 +283,10 @@ def test_time_warped_batches_are_valid_motion(dataset, tmp_path):
         assert r.shape[1] == n_past + L + 1 <= W
         np.testing.assert_allclose(r.norm(dim=-1).numpy(), 1.0, atol=1e-5)
         assert set(np.unique(c.numpy())) <= {0.0, 1.0}
+        # played back at another speed: no row is a plain slice of any window (roots: no sign rule, no mirror)
+        root = t.data[1]
+        span = r.shape[1]
+        plain = torch.stack([root[:, s:s + span] for s in range(W - span + 1)], 1)      # (N, starts, span, 3)
+        off = (p[:, None, None] - plain[None]).abs().amax(dim=(-1, -2)).flatten(1).amin(1)
+        assert float(off.min()) > 1e-3
     assert torch.isfinite(p).all()
