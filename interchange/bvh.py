@@ -57,6 +57,27 @@ class _Tokens:
         self.pos = m.start()
         return m.group(0)
 
+    def name(self, what: str) -> str:
+        """A joint name: the rest of the line from the next token, so names with spaces
+        (3ds Max Biped's ``Bip01 L Thigh``) stay whole; a ``{`` ending the line is left for
+        the caller."""
+        m = self._pull()
+        if not m:
+            self.next(what)
+        start = m.start()
+        end = self.text.find("\n", start)
+        end = len(self.text) if end < 0 else end
+        name = self.text[start:end].rstrip()
+        if name.endswith("{"):
+            name = name[:-1].rstrip()
+            end = self.text.rindex("{", start, end)
+        self.pos = start
+        self._it = _TOKEN.finditer(self.text, end)
+        self._peek = None
+        if not name:
+            raise InputError(f"{self.path}:{self.line()}: expected {what}, found '{{'")
+        return name
+
     def expect(self, word: str) -> int:
         tok = self.next(word)
         if tok.upper() != word.upper():
@@ -96,7 +117,7 @@ def _parse_hierarchy(text: str, path: str):
     parent = -1
     while True:
         # a JOINT/ROOT keyword was just read: the joint's header follows
-        name = toks.next("a joint name")
+        name = toks.name("a joint name")
         if name in seen:
             raise InputError(f"{path}:{toks.line()}: duplicate joint name {name[:80]!r}")
         j = len(names)

@@ -102,3 +102,45 @@ def test_bad_files_name_file_and_line(tmp_path, mutate, match):
     with pytest.raises(InputError, match=match) as e:
         read_bvh(p)
     assert "bad.bvh" in str(e.value)
+
+
+SPACED = """HIERARCHY
+ROOT Bip01
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+  JOINT Bip01 L Thigh
+  {
+    OFFSET 10 0 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    JOINT  Bip01 L  Calf {
+      OFFSET 0 -40 0
+      CHANNELS 3 Zrotation Xrotation Yrotation
+      End Site
+      {
+        OFFSET 0 -40 0
+      }
+    }
+  }
+}
+MOTION
+Frames: 1
+Frame Time: 0.0333333
+0 90 0 0 0 0 0 0 0 90 0 0
+"""
+
+
+def test_joint_names_with_spaces(tmp_path):
+    """3ds Max Biped names (``Bip01 L Thigh``) are the rest of the line, kept whole (inner
+    spacing too), also when the ``{`` ends the name's line; written back the same."""
+    p = tmp_path / "biped.bvh"
+    p.write_text(SPACED)
+    c = read_bvh(p)
+    assert c.skeleton.names == ["Bip01", "Bip01 L Thigh", "Bip01 L  Calf"]
+    assert c.skeleton.parents.tolist() == [-1, 0, 1]
+    _, pos = clip_fk(c)
+    # hips at 90 cm, the thigh 10 cm to the side, the calf 40 cm below it (its 90 deg turns only its End Site)
+    assert np.allclose(pos[0, 2], [10, 50, 0])
+    out = tmp_path / "out.bvh"
+    write_bvh(c, out)
+    assert read_bvh(out).skeleton.names == c.skeleton.names
