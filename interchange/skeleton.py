@@ -89,6 +89,26 @@ def lafan1() -> Skeleton:
                     units=d["units"], up_axis=d["up_axis"], name="LaFAN1")
 
 
+def lafan1_mismatch(skeleton: Skeleton, rel_tol: float = 0.25, abs_tol_cm: float = 1.0) -> str | None:
+    """None when ``skeleton`` is the LaFAN1 skeleton as the model takes it: LaFAN1's joints
+    and parents, and every bone's offset within ``rel_tol`` of its length (+ ``abs_tol_cm``)
+    of LaFAN1's, so in centimetres with LaFAN1's bone axes. Otherwise why not: a clip with
+    LaFAN1's names in metres or inches, or with its bones turned (a Z-up bake), goes through
+    a rig map like any other rig instead of reaching the model as it is."""
+    ref = lafan1()
+    if not skeleton.same_topology(ref):
+        return f"not LaFAN1's {ref.num_joints} joints and parents"
+    off, ro = np.asarray(skeleton.offsets, dtype=np.float64)[1:], ref.offsets[1:]
+    ref_len = np.linalg.norm(ro, axis=1)
+    bad = np.linalg.norm(off - ro, axis=1) > rel_tol * ref_len + abs_tol_cm
+    if not bad.any():
+        return None
+    scale = float(np.linalg.norm(off, axis=1).sum() / ref_len.sum())
+    j = int(np.flatnonzero(bad)[0]) + 1
+    return (f"LaFAN1's joints, but its bones are {scale:.3g}x LaFAN1's length" if abs(scale - 1) > rel_tol else
+            f"LaFAN1's joints, but bone {ref.names[j]!r} points another way than LaFAN1's (another up axis or bone axes)")
+
+
 def lafan1_contact_joints() -> list[int]:
     """Indices of [LeftFoot, LeftToe, RightFoot, RightToe], the 4 contact joints."""
     d = _lafan1_json()

@@ -76,8 +76,8 @@ def _default_out(path, suffix=".inbetween"):
 
 def _to_lafan(clip, rig_map, where):
     from usdinbetween.interchange.rigmap import RigMap
-    from usdinbetween.interchange.skeleton import lafan1
-    if clip.skeleton.same_topology(lafan1()):
+    from usdinbetween.interchange.skeleton import lafan1_mismatch
+    if lafan1_mismatch(clip.skeleton) is None:
         return clip, None
     first_key = int(clip.keys.nonzero()[0][0]) if clip.keys.any() else 0
     rm = RigMap.build(clip.skeleton, rig_map, calibration_pose=clip.rotations[first_key], source_name=where)
@@ -321,7 +321,7 @@ def cmd_models(a) -> int:
 def cmd_info(a) -> int:
     from usdinbetween.interchange import formats
     from usdinbetween.interchange.rigmap import RigMap
-    from usdinbetween.interchange.skeleton import lafan1
+    from usdinbetween.interchange.skeleton import lafan1, lafan1_mismatch
     path, clip = _read_spec(a.file, getattr(a, "animation", None))
     names, default = formats.list_animations(path)
     sk = clip.skeleton
@@ -339,9 +339,12 @@ def cmd_info(a) -> int:
     gaps = [(keys[i], keys[i + 1]) for i in range(len(keys) - 1) if keys[i + 1] - keys[i] > 1]
     print(f"keys: {len(keys)} authored frames; gaps to fill: {len(gaps)}"
           + (": " + ", ".join(f"{s + 1}-{e - 1}" for s, e in gaps[:20]) + (" ..." if len(gaps) > 20 else "") if gaps else ""))
-    if sk.same_topology(lafan1()):
+    why = lafan1_mismatch(sk)
+    if why is None:
         print("rig: LaFAN1 (no mapping needed)")
     else:
+        if sk.same_topology(lafan1()):
+            print(f"rig: {why}: mapped like any other rig")
         rm = RigMap.build(sk, a.rig_map, calibration_pose=clip.rotations[0], source_name=path)
         print(rm.describe())
     return 0

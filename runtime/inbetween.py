@@ -41,7 +41,7 @@ import numpy as np
 from usdinbetween.interchange import quat, resample
 from usdinbetween.interchange.clip import Clip
 from usdinbetween.interchange.errors import InputError
-from usdinbetween.interchange.skeleton import lafan1
+from usdinbetween.interchange.skeleton import lafan1, lafan1_mismatch
 
 from . import footik
 from .footik import global_positions
@@ -221,12 +221,14 @@ def match_key_velocity(rot, root, key_rot, key_root, vel_rot, vel_root, frames: 
 def check_lafan1_clip(clip, fps=None) -> None:
     """Refuse a clip that is not on the LaFAN1 skeleton or has no usable frame rate (any
     positive rate is fine: the in-betweener resamples; ``fps`` is ignored)."""
-    ref = lafan1()
     sk = clip.skeleton
     where = clip.source or clip.name or "clip"
-    if not sk.same_topology(ref):
-        raise InputError(f"{where}: not on the LaFAN1 skeleton ({sk.num_joints} joints, root {sk.names[0]!r}); "
-                         f"map it onto LaFAN1 first (RigMap.to_lafan1, or `usdinbetween convert IN OUT --rig lafan1`)")
+    why = lafan1_mismatch(sk)
+    if why is not None:
+        what = (f"not on the LaFAN1 skeleton ({sk.num_joints} joints, root {sk.names[0]!r})"
+                if not sk.same_topology(lafan1()) else why)
+        raise InputError(f"{where}: {what}; map it onto LaFAN1 first (RigMap.to_lafan1, "
+                         f"or `usdinbetween convert IN OUT --rig lafan1`)")
     if not (np.isfinite(clip.fps) and clip.fps > 0):
         raise InputError(f"{where}: frame rate {clip.fps} is not a positive number")
 

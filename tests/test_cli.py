@@ -163,3 +163,33 @@ def test_unmapped_joints_follow_their_keys_and_keep_their_translations(tmp_path,
     for t in k:                            # the README's promise: 1e-6 (glTF stores float32)
         np.testing.assert_allclose(got.rotations[t], keyed.rotations[t], atol=1e-6)
         np.testing.assert_allclose(got.positions[t], keyed.positions[t], atol=1e-6)
+
+
+def _rescaled(clip, s):
+    """The clip with every length times ``s`` (the same motion in other units)."""
+    return Clip(clip.skeleton.copy(offsets=clip.skeleton.offsets * s), clip.rotations, clip.positions * s,
+                fps=clip.fps, keys=clip.keys, name=clip.name)
+
+
+@pytest.mark.parametrize("units, s", [("metres", 0.01), ("inches", 1 / 2.54)])
+def test_lafan1_names_in_other_units_are_mapped(tmp_path, capsys, units, s):
+    """A clip with LaFAN1's joint names in metres or inches is the same motion as in cm: its
+    fill, scaled back, is the cm fill (it used to reach the model unscaled: 3 m off)."""
+    walk = read_bvh(WALK)
+    src = tmp_path / f"walk_{units}.bvh"
+    write_bvh(_rescaled(walk, s), src)
+    assert run(src, "--keys", "15", "-o", tmp_path / "out.bvh") == 0
+    assert run(WALK, "--keys", "15", "-o", tmp_path / "ref.bvh") == 0
+    _, p = clip_fk(read_bvh(tmp_path / "out.bvh"))
+    _, ref = clip_fk(read_bvh(tmp_path / "ref.bvh"))
+    assert np.abs(p / s - ref).max() < 0.5          # cm, of a 170 cm body
+    assert run("info", src) == 0
+    assert f"{s:.3g}x LaFAN1's length" in capsys.readouterr().out
+
+
+def test_inbetweener_refuses_lafan1_names_in_metres():
+    from usdinbetween.runtime.inbetween import Inbetweener
+    walk = _rescaled(read_bvh(WALK), 0.01)
+    walk.source = "walk_m.bvh"
+    with pytest.raises(InputError, match=r"walk_m.bvh: LaFAN1's joints, but its bones are 0.01x"):
+        Inbetweener().fill(walk)
