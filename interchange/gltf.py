@@ -545,20 +545,45 @@ def _pick_skin(doc: _Doc, anim: dict | None) -> int:
     return int(np.argmax(hits))
 
 
+def _on_grid(x: np.ndarray) -> bool:
+    return bool(np.all(np.abs(x - np.rint(x)) < _ALIGN_TOL))
+
+
+def _nice(r: float) -> float:
+    return float(round(r)) if abs(r - round(r)) < 1e-9 else r
+
+
 def _infer_fps(times: np.ndarray) -> tuple[float, str | None]:
+    """The frame rate of an animation from its key times alone (glTF stores seconds).
+
+    1. Common rates in turn (30, 24, 25, 60, ...): the first on which every key time is a
+       whole frame, or which a rate within 0.5 % of it puts there (Blender writes 29.97 fps
+       scenes on a 30.03 fps grid, frame / (fps * fps_base); the source's own grid is kept so
+       the output's frames land where its keys were). Times count from 0 first (an exporter
+       writes frame / fps, so a first key at 0.04 s says 25 fps where the spacings alone
+       would fit 30), then from the first key (a clip cut out of a longer one).
+    2. The smallest key spacing as one frame, when that is at least 10 fps (a dense clip at
+       an unusual rate); otherwise 30 fps with a warning (sparse keys on no grid found)."""
     rel = times - times[0]
-    for r in _FPS_CANDIDATES:
-        x = rel * r
-        if np.all(np.abs(x - np.rint(x)) < _ALIGN_TOL):
-            return (float(round(r)) if abs(r - round(r)) < 1e-9 else r), None
+    if not np.any(rel > 0):
+        return 30.0, None          # one key time: any rate holds it
+    for base in ((times, rel) if times[0] > 0 else (rel,)):
+        if not np.any(base > 0):
+            continue
+        for r in _FPS_CANDIDATES:
+            if _on_grid(base * r):
+                return _nice(r), None
+            n = np.rint(base * r)
+            fit = float(np.dot(n, base) / np.dot(base, base))
+            if abs(fit / r - 1) < 0.005 and _on_grid(base * fit):
+                return float(round(fit, 6)), None
     d = np.diff(times)
     d = d[d > 1e-9]
     if d.size:
         dt = d.min()
-        x = rel / dt
-        if np.all(np.abs(x - np.rint(x)) < _ALIGN_TOL) and 1.0 <= 1.0 / dt <= 1000.0:
+        if _on_grid(rel / dt) and 10.0 <= 1.0 / dt <= 1000.0:
             return float(1.0 / dt), None
-    return 30.0, "key times are not on a regular grid; sampled at 30 fps"
+    return 30.0, "key times are not on a regular grid of any usual frame rate; sampled at 30 fps"
 
 
 def _sample(frames_k: np.ndarray, values: np.ndarray, interp: str, nframes: int, fps: float, rotation: bool):

@@ -534,3 +534,35 @@ def test_khronos_simple_skin(tmp_path):
         assert len(g["animations"]) == 2 and len(g["buffers"]) == 1 and g["skins"][0]["joints"] == [1, 2]
     for p in (src, tmp_path / "SimpleSkin.inbetween.gltf", tmp_path / "SimpleSkin.inbetween.glb"):
         assert_valid(p)  # last: skips when the validator is not installed
+
+
+@pytest.mark.parametrize("frames, fps, want", [
+    ([1, 11, 21, 31, 41], 25.0, 25.0),            # Blender: first key at frame 1 -> 0.04 s (30 would fit the spacings)
+    ([1, 21, 41, 61], 60.0, 60.0),                # 1/60 s: not on the 30 fps grid
+    ([1, 16, 31, 46], 50.0, 50.0),
+    ([0, 10, 20, 30, 40, 50, 60], 30 * 1.001, 30.03),   # Blender writes a 29.97 scene on a 30.03 fps grid
+    ([1, 11, 21, 31], 24 * 1.001, 24.024),
+    ([0, 5, 13, 20, 31], 24.0, 24.0),             # uneven spacing, first key at 0
+])
+def test_fps_from_exporter_key_times(tmp_path, frames, fps, want):
+    """Key times as a DCC writes them (frame / fps, from the scene's first frame): the rate is
+    the one that puts every key on a whole frame, so the output's frames land on the source's
+    (before: 25 / 60 fps read as 30, and a 29.97 scene keyed every 10 frames as 3 fps)."""
+    nodes = [{"name": "root", "children": [1]}, {"name": "child", "translation": [0, 1, 0]}]
+    q = [[0, 0, np.sin(0.1 * k), np.cos(0.1 * k)] for k in range(len(frames))]
+    t = np.array(frames, np.float64)[:, None] / fps
+    p = build(tmp_path, "k.gltf", nodes, [{"joints": [0, 1]}], [(1, "rotation", "t", "r", "LINEAR")], {"t": t, "r": q})
+    c = read_gltf(p)
+    assert c.fps == pytest.approx(want, rel=1e-4)
+    assert np.nonzero(c.keys)[0].tolist() == [f - frames[0] for f in frames]
+    assert c.num_frames == frames[-1] - frames[0] + 1
+
+
+def test_sparse_keys_on_no_grid_warn_and_sample_at_30(tmp_path):
+    nodes = [{"name": "root", "children": [1]}, {"name": "child", "translation": [0, 1, 0]}]
+    t = np.array([[0.0], [0.3071], [0.7193], [1.1]])
+    q = [[0, 0, 0, 1]] * 4
+    p = build(tmp_path, "odd.gltf", nodes, [{"joints": [0, 1]}], [(1, "rotation", "t", "r", "LINEAR")], {"t": t, "r": q})
+    with pytest.warns(UserWarning, match="not on a regular grid"):
+        c = read_gltf(p)
+    assert c.fps == 30
