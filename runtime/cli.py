@@ -15,6 +15,7 @@ Bad input exits with status 2 and one line naming the file and the problem.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -499,6 +500,10 @@ def main(argv=None) -> int:
     except UsdInbetweenError as e:
         print(f"usdinbetween: error: {_one_line(e, a)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `usdinbetween info FILE | head`: the reader left; not the input's fault
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())     # so the interpreter's last flush does not fail again
+        return 141                                # 128 + SIGPIPE, as a shell reports a piped command cut off
     except OSError as e:  # disk full, permissions, ...: the previous output is left intact
         where = e.filename or ""
         print(f"usdinbetween: error: {_one_line((where + ': ' if where else '') + str(e.strerror or e), a)}",

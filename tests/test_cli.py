@@ -110,6 +110,20 @@ def test_console_script_runs():
     assert r.returncode == 2 and "/no/such/file.bvh" in r.stderr
 
 
+def test_output_pipe_closed_is_not_the_inputs_fault():
+    """`usdinbetween info FILE | head -1`: a reader that leaves early gets the shell's 141 and no
+    message (it was "error: FILE: Broken pipe", exit 2, blaming the input)."""
+    import os
+    r, w = os.pipe()
+    os.close(r)                          # no reader: the first write fails with EPIPE
+    try:
+        p = subprocess.run([sys.executable, "-m", "usdinbetween.runtime.cli", "info", str(WALK)], stdout=w,
+                           stderr=subprocess.PIPE, text=True)
+    finally:
+        os.close(w)
+    assert p.returncode == 141 and p.stderr == ""
+
+
 # ------------------------------------------------------------------ --keys, by hand
 
 def test_parse_keys_strides_and_lists_by_hand():
