@@ -592,6 +592,13 @@ def _sample(frames_k: np.ndarray, values: np.ndarray, interp: str, nframes: int,
     f = np.arange(nframes, dtype=np.float64)
     if interp == "CUBICSPLINE":
         a_in, v, b_out = values[0::3], values[1::3], values[2::3]
+        if rotation and len(v) > 1:
+            # q and -q are one rotation, but a spline on the components through keys in opposite
+            # hemispheres passes near zero (Blender writes such keys): each key, with its two
+            # tangents, is taken in the hemisphere of the key before it, as Blender reads them
+            flip = np.sum(v[1:] * v[:-1], axis=-1) < 0
+            sign = np.concatenate([[1.0], np.cumprod(np.where(flip, -1.0, 1.0))])[:, None]
+            a_in, v, b_out = a_in * sign, v * sign, b_out * sign
     else:
         v = values
     if K == 1:

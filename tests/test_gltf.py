@@ -566,3 +566,20 @@ def test_sparse_keys_on_no_grid_warn_and_sample_at_30(tmp_path):
     with pytest.warns(UserWarning, match="not on a regular grid"):
         c = read_gltf(p)
     assert c.fps == 30
+
+
+def test_cubic_rotation_keys_in_opposite_hemispheres(tmp_path):
+    """Blender writes CUBICSPLINE rotations whose consecutive keys can be q and -q' (the same
+    rotations): each key and its tangents are read in the previous key's hemisphere. Zero
+    tangents, identity -> 60 deg about Z, written negated: the midpoint is 30 deg about Z
+    (normalised lerp at u = 1/2 is the slerp midpoint); on the raw components it was ~150."""
+    nodes = [{"name": "root", "children": [1]}, {"name": "child", "translation": [0, 1, 0]}]
+    a = np.radians(60) / 2
+    q1 = [0, 0, -np.sin(a), -np.cos(a)]                     # -(60 deg about Z), xyzw
+    z = [0, 0, 0, 0]
+    arrays = {"t": [[0.0], [2 / 30]], "r": [z, [0, 0, 0, 1], z, z, q1, z]}
+    p = build(tmp_path, "c.gltf", nodes, [{"joints": [0, 1]}], [(1, "rotation", "t", "r", "CUBICSPLINE")], arrays)
+    c = read_gltf(p)
+    assert c.num_frames == 3
+    half = np.radians(30) / 2
+    assert rot_error(c.rotations[1, 1], np.array([np.cos(half), 0, 0, np.sin(half)])) < 1e-5
