@@ -17,7 +17,10 @@ learned transition usually lets it drift a little ("foot sliding"). :func:`lock_
 - a toe in contact is locked too, by turning the foot about its own joint so the toe lands
   on its anchor (with the foot itself free, e.g. the heel lifting, the leg follows the toe);
 - the lock fades in and out over ``blend`` frames around each run, and towards frames that
-  may not be edited (authored keys), so nothing pops.
+  may not be edited (authored keys), so nothing pops: the correction (how far the lock moves
+  the joint from where the motion has it) changes by at most :data:`LOCK_SLEW_CM` per frame,
+  and towards a key shrinks by at most :data:`LOCK_RATE_CM` per frame, so a hold the motion
+  has drifted far from is let go over several frames, ahead of a key, never dropped at once.
 
 :func:`foot_sliding` measures the sliding (cm per contact frame) before and after.
 All numpy, vectorised over frames; never imports torch.
@@ -94,6 +97,10 @@ def _lpos(root, offsets, T):
 
 PLANTED_SPEED_CM = 1.0       # horizontal cm/frame below which a low foot is held (30 fps: 30 cm/s)
 PLANTED_HEIGHT_CM = 3.0      # within this of the joint's lowest height in the window
+LOCK_HEIGHT_CM = 5.0         # a predicted contact holds a foot only within this of its lowest height in the window
+LOCK_SPEED_CM = 2.5          # ... and only while the foot, unlocked, moves slower than this per frame (3D)
+LOCK_RATE_CM = 1.5           # towards a key a hold's correction shrinks by at most this per frame (cm)
+LOCK_SLEW_CM = 4.0           # anywhere it grows or shrinks by at most this per frame (a lift-off's extra speed)
 SOFT = 0.25                  # the planted weight ramps from 1 to 0 between (1 - SOFT) and (1 + SOFT) of each limit
 CONTACT_BAND = 0.25          # a contact probability counts fully above threshold + band, not at all below - band
 
@@ -104,6 +111,23 @@ def contact_strength(contacts, threshold: float = THRESHOLD) -> np.ndarray:
     return 1.0 - smooth_below(contacts, threshold - CONTACT_BAND, threshold + CONTACT_BAND)
 
 
+def _slow(gpos, speed_cm: float, horizontal: bool) -> np.ndarray:
+    """(T, 4), 0..1: each contact joint moving slower than ``speed_cm`` per frame (soft,
+    :data:`SOFT`), horizontally (XZ) or in 3D; frame t: the motion from frame t-1."""
+    p = np.asarray(gpos, dtype=np.float64)[:, list(CONTACT_JOINTS)]
+    p = p[..., [0, 2]] if horizontal else p
+    v = np.linalg.norm(np.diff(p, axis=0), axis=-1)
+    v = np.concatenate([v[:1], v], axis=0)
+    return smooth_below(v, speed_cm * (1 - SOFT), speed_cm * (1 + SOFT))
+
+
+def _low(gpos, height_cm: float) -> np.ndarray:
+    """(T, 4), 0..1: each contact joint within ``height_cm`` (soft) of its lowest height in the window."""
+    h = np.asarray(gpos, dtype=np.float64)[:, list(CONTACT_JOINTS), 1]
+    h = h - h.min(axis=0, keepdims=True)
+    return smooth_below(h, height_cm * (1 - SOFT), height_cm * (1 + SOFT))
+
+
 def planted(gpos, speed_cm: float = PLANTED_SPEED_CM, height_cm: float = PLANTED_HEIGHT_CM) -> np.ndarray:
     """(T, 4) contacts of the motion itself, 0..1: a contact joint [LeftFoot, LeftToe,
     RightFoot, RightToe] near its lowest height in the window that moves slower than
@@ -111,14 +135,22 @@ def planted(gpos, speed_cm: float = PLANTED_SPEED_CM, height_cm: float = PLANTED
     lock holds these as well as the model's predicted contacts, so a model that predicts too
     few contacts (or none, on motion unlike its training data) still gets planted feet. Both
     limits are soft (:data:`SOFT`): a foot just at a limit is half held."""
-    p = np.asarray(gpos, dtype=np.float64)[:, list(CONTACT_JOINTS)]
-    if len(p) < 2:
-        return np.zeros(p.shape[:-1])
-    v = np.linalg.norm(np.diff(p[..., [0, 2]], axis=0), axis=-1)
-    v = np.concatenate([v[:1], v], axis=0)                               # frame t: motion from t-1
-    h = p[..., 1] - p[..., 1].min(axis=0, keepdims=True)
-    return (smooth_below(v, speed_cm * (1 - SOFT), speed_cm * (1 + SOFT))
-            * smooth_below(h, height_cm * (1 - SOFT), height_cm * (1 + SOFT)))
+    if len(gpos) < 2:
+        return np.zeros((len(gpos), len(CONTACT_JOINTS)))
+    return _slow(gpos, speed_cm, horizontal=True) * _low(gpos, height_cm)
+
+
+def lockable(gpos, speed_cm: float = LOCK_SPEED_CM, height_cm: float = LOCK_HEIGHT_CM) -> np.ndarray:
+    """(T, 4), 0..1: where a predicted contact may hold its joint: within ``height_cm`` of
+    the joint's lowest height in the window and moving slower than ``speed_cm`` per frame
+    (3D) before the lock. The lock corrects a planted foot's slide (on capture the feet under
+    predicted contacts move under 1.1 cm/frame in 99 % of frames, under 3 cm above their
+    lowest); a foot the model calls planted while it hangs in the air or travels (raised
+    and still at the end of the context, then lowered into the key) is left to its own
+    motion instead of being pinned and dropped into the key."""
+    if len(gpos) < 2:
+        return np.ones((len(gpos), len(CONTACT_JOINTS)))
+    return _slow(gpos, speed_cm, horizontal=False) * _low(gpos, height_cm)
 
 
 def foot_sliding(gpos, contacts, threshold: float = THRESHOLD, frames=None) -> float:
@@ -184,7 +216,21 @@ def _weights_and_anchors(strength, pos, editable, blend: int):
         dk = np.minimum(np.abs(idx - fixed[np.clip(i - 1, 0, len(fixed) - 1)]),
                         np.abs(fixed[np.clip(i, 0, len(fixed) - 1)] - idx))
         w = np.minimum(w, np.clip(dk / (blend + 1.0), 0.0, 1.0))
+        # towards a fixed frame the correction w |anchor - pos| shrinks by at most
+        # LOCK_RATE_CM per frame: a hold the motion has drifted far from (a long wrong contact
+        # before a key) is let go ahead of the key instead of dropped into it
+        w = np.minimum(w, LOCK_RATE_CM * dk / np.maximum(np.linalg.norm(anchor - pos, axis=-1), 1e-9))
     w = np.where(ed, w, 0.0)
+    # anywhere, the correction grows or shrinks by at most LOCK_SLEW_CM per frame (the
+    # largest such envelope below it): a hold the motion has left far behind is let go over
+    # as many frames as that takes, not in the fade's last frame
+    drift = np.linalg.norm(anchor - pos, axis=-1)
+    c = w * drift
+    for t in range(1, T):
+        c[t] = min(c[t], c[t - 1] + LOCK_SLEW_CM)
+    for t in range(T - 2, -1, -1):
+        c[t] = min(c[t], c[t + 1] + LOCK_SLEW_CM)
+    w = np.minimum(w, c / np.maximum(drift, 1e-9))
     return w, anchor
 
 

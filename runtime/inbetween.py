@@ -372,12 +372,17 @@ class Inbetweener:
             w_gpos = global_positions(w_rot, w_pos, parents)
             w_con = contacts_from_positions(w_gpos)
             w_con[:c][predicted[near]] = cc[predicted[near]]
-            w_con[gen] = np.maximum(g_con, footik.planted(w_gpos)[gen])
+            planted = footik.planted(w_gpos)[gen]
+            w_con[gen] = np.maximum(g_con, planted)
             if foot_ik:
+                # the lock holds the model's contacts only on feet low and slow enough to hold
+                # (footik.lockable: not a foot it calls planted in the air or on its way)
+                lock_con = w_con.copy()
+                lock_con[gen] = np.maximum(g_con * footik.lockable(w_gpos)[gen], planted)
                 editable = np.zeros(len(w_rot), dtype=bool)
                 editable[gen] = True
                 sub = Clip(clip.skeleton, w_rot, w_pos, fps=st.fps, keys=~editable, name=clip.name, source=clip.source)
-                fixed, (before, after) = footik.apply_foot_ik(sub, w_con, editable, self.contact_threshold,
+                fixed, (before, after) = footik.apply_foot_ik(sub, lock_con, editable, self.contact_threshold,
                                                               self.ik_blend)
                 w_rot[gen] = fixed.rotations[gen]
                 gr.foot_ik, gr.sliding_before_cm, gr.sliding_after_cm = True, before, after

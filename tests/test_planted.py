@@ -91,3 +91,48 @@ def test_the_lock_is_linear_in_the_gap_length():
     assert peak < 20e6, peak                 # the quadratic version needs 3.2 GB per array
     assert w.shape == (T,) and anchor.shape == (T, 3)
     np.testing.assert_allclose(w[[0, 1, 15, 16, 17]], [0.0, 1 / 3, 2 / 3, 1 / 3, 0.0])         # by hand
+
+
+def test_a_predicted_contact_is_held_only_low_and_slow():
+    """footik.lockable: a foot hanging 30 cm up (raised and still at the end of A, then
+    lowered into B: a transition found it pinned in the air for 18 frames, then dropped 14
+    cm/frame into the key) or travelling 4 cm/frame is not held; a foot on the floor sliding
+    0.5 cm/frame is; each limit is soft (half held exactly at it)."""
+    T = 8
+    g = np.zeros((T, 22, 3))
+    lf, lt, rf, rt = footik.CONTACT_JOINTS
+    g[:, lf, 1] = np.r_[np.full(T - 2, 30.0), 0.0, 0.0]              # hanging, then down (still) on the floor
+    g[:, lt, 0] = np.arange(T) * 0.5                                 # sliding on the floor
+    g[:, rf, 0] = np.arange(T) * 4.0                                 # travelling
+    g[:, rt, 1] = footik.LOCK_HEIGHT_CM                              # exactly at the height limit,
+    g[0, rt, 1] = 0.0                                                # above its lowest frame (frame 1 moves up)
+    k = footik.lockable(g)
+    np.testing.assert_allclose(k[:-1, 0], 0.0)                      # up there, and its drop
+    assert k[-1, 0] == 1.0
+    np.testing.assert_allclose(k[:, 1], 1.0)
+    np.testing.assert_allclose(k[:, 2], 0.0)
+    np.testing.assert_allclose(k[2:, 3], 0.5)
+    g[:, rf, 0] = np.arange(T) * footik.LOCK_SPEED_CM                # exactly at the speed limit
+    np.testing.assert_allclose(footik.lockable(g)[:, 2], 0.5)
+
+
+def test_a_hold_the_motion_left_far_behind_is_let_go_gradually():
+    """A contact run of 20 frames on a joint the motion moves 2 cm/frame (40 cm from its
+    anchor at the run's end): the lock's correction w |anchor - pos| changes by at most
+    LOCK_SLEW_CM per frame (it fell from 40 cm to 0 in the fade's 3 frames); with a fixed key
+    4 frames after the run, it is at most LOCK_RATE_CM times the frames left to the key."""
+    T = 30
+    s = np.zeros(T)
+    s[2:22] = 1.0
+    pos = np.zeros((T, 3))
+    pos[:, 0] = np.arange(T) * 2.0
+    for key in (None, 25):
+        editable = np.ones(T, dtype=bool)
+        if key is not None:
+            editable[key] = False
+        w, anchor = footik._weights_and_anchors(s, pos, editable, 2)
+        corr = w * np.linalg.norm(anchor - pos, axis=-1)
+        assert corr.max() > 10.0                                      # it does hold
+        assert np.abs(np.diff(corr)).max() <= footik.LOCK_SLEW_CM + 1e-9
+        if key is not None:
+            assert np.all(corr <= footik.LOCK_RATE_CM * np.abs(np.arange(T) - key) + 1e-9)
