@@ -102,6 +102,28 @@ def test_json_map_works(tmp_path):
     assert rig.names[rm.mapping["LeftToe"]] == "mixamorig:LeftToeBase"
 
 
+def _swap(name: str) -> str:
+    return name.replace("Left", "@").replace("Right", "Left").replace("@", "Right")
+
+
+@pytest.mark.parametrize("what", ["all", "arms"])
+def test_json_map_with_sides_swapped_is_refused(tmp_path, what):
+    """A map that puts LaFAN1's left limbs on the body's right (left = up x forward, the
+    feet pointing forward) fails loudly (it was accepted: the fill ran mirrored, 10-18 cm off
+    on the CMU walk); the right map of the same rig passes."""
+    rig = mixamo_rig(np.random.default_rng(2))
+    toe = {"LeftToe": "LeftToeBase", "RightToe": "RightToeBase"}
+    good = {n: "mixamorig:" + toe.get(n, n) for n in lafan1().names}
+    arms = ("Shoulder", "Arm", "ForeArm", "Hand")
+    bad = {n: (_swap(v) if what == "all" or n.endswith(arms) else v) for n, v in good.items()}
+    p = tmp_path / "map.json"
+    p.write_text(json.dumps({"joints": bad}))
+    with pytest.raises(RigMapError, match=r"left and right swapped: .*LeftArm 'mixamorig:RightArm' is right of"):
+        RigMap.build(rig, str(p))
+    p.write_text(json.dumps({"joints": good}))
+    RigMap.build(rig, str(p))
+
+
 @pytest.mark.parametrize("make", [mixamo_rig, ue5_rig, bandai_shaped_rig])
 def test_round_trip_lafan1_rig_lafan1(make):
     rng = np.random.default_rng(3)

@@ -215,6 +215,8 @@ class RigMap:
             raise RigMapError(f"{where}: none of the rig's reference poses ({', '.join(n for _, n in candidates)}) is a standing pose "
                               "(legs pointing down); give a standing 'calibration_pose' in a JSON map, or convert a clip that starts standing")
         self.source_ref = reference_globals(src.offsets, src.parents, pose, self.mapping, src.end_sites)
+        if self.structure is None:      # a map by names or given: the sides must be the body's
+            self._check_sides(pose, where)
         _, sp = fk(pose, src.offsets, src.parents)
         _, tp = fk(quat.identity((len(tgt),)), tgt.offsets, tgt.parents)
         self.scale = _leg_length(tp, tmap) / _leg_length(sp, self.mapping)
@@ -279,6 +281,49 @@ class RigMap:
         if self.placements:
             self.notes.append("not a parent chain: " + ", ".join(
                 f"{src.names[j]} placed from {src.names[a]}" for j, a, _ in self.placements))
+
+    def _foot_forward(self, g: np.ndarray, p: np.ndarray, side: str) -> np.ndarray | None:
+        """Ankle to toe of one mapped foot in world space (the mapped toe, else the foot's
+        first child joint or End Site), or None."""
+        src, m = self.source, self.mapping
+        f = m[side + "Foot"]
+        t = m.get(side + "Toe")
+        if t is not None:
+            return p[t] - p[f]
+        kids = [j for j in range(len(src)) if src.parents[j] == f]
+        if kids:
+            return p[kids[0]] - p[f]
+        ends = src.end_sites.get(f) if src.end_sites else None
+        return quat.rotate(g[f], np.asarray(ends[0], float)) if ends else None
+
+    def _check_sides(self, pose, where: str) -> None:
+        """Refuse a map that puts LaFAN1's left limbs on the body's right: left is up x forward,
+        up from the hips to the head, forward the way the feet point, in the standing pose.
+        Without a foot direction there is nothing to check against."""
+        src, m = self.source, self.mapping
+        g, p = fk(np.asarray(pose, float), src.offsets, src.parents)
+        up = p[m["Head"]] - p[m["Hips"]]
+        up = up / (np.linalg.norm(up) + 1e-12)
+        fw = [self._foot_forward(g, p, s) for s in ("Left", "Right")]
+        if any(f is None for f in fw):
+            return
+        fwd = sum(fw)
+        fwd = fwd - (fwd @ up) * up
+        legs = p[m["LeftUpLeg"]] - p[m["RightUpLeg"]]
+        if np.linalg.norm(fwd) < 0.2 * (np.linalg.norm(fw[0]) + np.linalg.norm(fw[1])) / 2:
+            return                          # the feet do not point one way: no forward to trust
+        left = np.cross(up, fwd / np.linalg.norm(fwd))
+        wrong = []
+        for a, b in (("LeftUpLeg", "RightUpLeg"), ("LeftArm", "RightArm"), ("LeftHand", "RightHand")):
+            if m.get(a) is None or m.get(b) is None:
+                continue
+            d = float((p[m[a]] - p[m[b]]) @ left)
+            if d < -0.02 * np.linalg.norm(legs + 1e-12) - 1e-9:
+                wrong.append(f"{a} {src.names[m[a]]!r} is right of {b} {src.names[m[b]]!r}")
+        if wrong:
+            raise RigMapError(f"{where}: the rig map ({self.preset}) has left and right swapped: " + "; ".join(wrong)
+                              + " (left = up x forward, the feet pointing forward, in the standing pose). "
+                              "Check it with `usdinbetween rigmap FILE` and swap the sides in the map")
 
     def _plausible(self, pose) -> bool:
         m = self.mapping
