@@ -22,8 +22,8 @@ def to_rig(clip: Clip, rig: str | None, fps: float | None = None) -> tuple[Clip,
     A clip already on LaFAN1 with ``rig`` naming another preset is refused: carrying it
     onto a rig needs that rig's skeleton."""
     from .resample import resample
-    from .skeleton import LAFAN1_FPS, lafan1_mismatch
-    on_lafan = lafan1_mismatch(clip.skeleton) is None
+    from .skeleton import LAFAN1_FPS, lafan1_clip_mismatch
+    on_lafan = lafan1_clip_mismatch(clip) is None
     if rig in (None, "lafan1", "auto"):
         fps = LAFAN1_FPS if fps is None else fps
         if on_lafan:

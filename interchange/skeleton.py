@@ -109,6 +109,17 @@ def lafan1_mismatch(skeleton: Skeleton, rel_tol: float = 0.25, abs_tol_cm: float
             f"LaFAN1's joints, but bone {ref.names[j]!r} points another way than LaFAN1's (another up axis or bone axes)")
 
 
+def lafan1_clip_mismatch(clip) -> str | None:
+    """:func:`lafan1_mismatch` of the clip's skeleton, and also None only when the motion
+    stands along +Y: a LaFAN1 clip written Z up (``upaxis``) goes through a rig map too."""
+    why = lafan1_mismatch(clip.skeleton)
+    if why is None:
+        from .upaxis import clip_up_rotation
+        if clip_up_rotation(clip, 0, clip.skeleton.index("Head")) is not None:
+            why = "LaFAN1's skeleton, but the character stands along +Z (a Z-up clip)"
+    return why
+
+
 def lafan1_contact_joints() -> list[int]:
     """Indices of [LeftFoot, LeftToe, RightFoot, RightToe], the 4 contact joints."""
     d = _lafan1_json()

@@ -77,8 +77,8 @@ def _default_out(path, suffix=".inbetween"):
 
 def _to_lafan(clip, rig_map, where):
     from usdinbetween.interchange.rigmap import RigMap
-    from usdinbetween.interchange.skeleton import lafan1_mismatch
-    if lafan1_mismatch(clip.skeleton) is None:
+    from usdinbetween.interchange.skeleton import lafan1_clip_mismatch
+    if lafan1_clip_mismatch(clip) is None:
         return clip, None
     first_key = int(clip.keys.nonzero()[0][0]) if clip.keys.any() else 0
     rm = RigMap.build(clip.skeleton, rig_map, calibration_pose=clip.rotations[first_key], source_name=where)
@@ -322,7 +322,7 @@ def cmd_models(a) -> int:
 def cmd_info(a) -> int:
     from usdinbetween.interchange import formats
     from usdinbetween.interchange.rigmap import RigMap
-    from usdinbetween.interchange.skeleton import lafan1, lafan1_mismatch
+    from usdinbetween.interchange.skeleton import lafan1, lafan1_clip_mismatch
     path, clip = _read_spec(a.file, getattr(a, "animation", None))
     names, default = formats.list_animations(path)
     sk = clip.skeleton
@@ -340,7 +340,7 @@ def cmd_info(a) -> int:
     gaps = [(keys[i], keys[i + 1]) for i in range(len(keys) - 1) if keys[i + 1] - keys[i] > 1]
     print(f"keys: {len(keys)} authored frames; gaps to fill: {len(gaps)}"
           + (": " + ", ".join(f"{s + 1}-{e - 1}" for s, e in gaps[:20]) + (" ..." if len(gaps) > 20 else "") if gaps else ""))
-    why = lafan1_mismatch(sk)
+    why = lafan1_clip_mismatch(clip)
     if why is None:
         print("rig: LaFAN1 (no mapping needed)")
     else:

@@ -41,7 +41,7 @@ import numpy as np
 from usdinbetween.interchange import quat, resample
 from usdinbetween.interchange.clip import Clip
 from usdinbetween.interchange.errors import InputError
-from usdinbetween.interchange.skeleton import lafan1, lafan1_mismatch
+from usdinbetween.interchange.skeleton import lafan1, lafan1_clip_mismatch
 
 from . import footik
 from .footik import global_positions
@@ -223,7 +223,7 @@ def check_lafan1_clip(clip, fps=None) -> None:
     positive rate is fine: the in-betweener resamples; ``fps`` is ignored)."""
     sk = clip.skeleton
     where = clip.source or clip.name or "clip"
-    why = lafan1_mismatch(sk)
+    why = lafan1_clip_mismatch(clip)
     if why is not None:
         what = (f"not on the LaFAN1 skeleton ({sk.num_joints} joints, root {sk.names[0]!r})"
                 if not sk.same_topology(lafan1()) else why)

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import quat
+from .. import quat, upaxis
 from ..clip import Clip
 from ..errors import InputError, RigMapError
 from ..kinematics import fk, local_from_global_rotations
@@ -132,6 +132,7 @@ class RigMap:
     placements: list = field(default_factory=list)  # (joint, LaFAN1-parent joint, offset): not a parent chain
     body_height: float = 0.0                # LaFAN1 height in the canonical T-pose (cm)
     bounds: dict = field(default_factory=dict)  # LaFAN1 joint -> proportion mismatch bound (cm, LaFAN1 scale)
+    turned: tuple | None = None              # (R, s): the source is LaFAN1 with every bone turned by R, scaled by s
 
     # ----------------------------------------------------------------- building
     @classmethod
@@ -168,7 +169,21 @@ class RigMap:
                               f"Write a JSON map ({{\"joints\": {{\"Hips\": \"<your hips>\", ...}}}}) and pass it with --rig.")
         rm = cls(source=skeleton, mapping=mapping, preset=pname, notes=notes, structure=structure)
         rm._calibrate(preset_data, calibration_pose, where)
+        lafan = lafan1()
+        if skeleton.same_topology(lafan) and all(mapping.get(n) == i for i, n in enumerate(lafan.names)):
+            rm.turned = upaxis.bone_frame_rotation(skeleton.offsets, lafan.offsets)
+            if rm.turned is not None:       # LaFAN1 in other axes: carried exactly, no calibration pose needed
+                rm.scale = 1.0 / rm.turned[1]
+                rm.notes.append(f"LaFAN1's skeleton with every bone turned {np.degrees(quat.angle(rm.turned[0], quat.identity(()))):.0f} deg "
+                                "(exported in other axes): carried by that turn")
         return rm
+
+    def _unturn(self, clip: Clip) -> Clip:
+        """A clip on a turned LaFAN1 source (``turned``) as a LaFAN1 clip: bones turned back, cm."""
+        R, s = self.turned
+        c = upaxis.rebase_bones(clip, quat.inv(R))
+        return Clip.from_root(self.target, c.rotations, c.positions[:, 0] / s, fps=clip.fps, keys=clip.keys.copy(),
+                              name=clip.name, source=clip.source, meta=dict(clip.meta))
 
     @staticmethod
     def _auto(skeleton: Skeleton, calibration_pose, where: str):
@@ -206,10 +221,13 @@ class RigMap:
         tmap = {n: i for i, n in enumerate(tgt.names)}
         self.target_ref = reference_globals(tgt.offsets, tgt.parents, local_from_global_rotations(tg, tgt.parents), tmap)
         src = self.source
-        candidates = _preset_poses(preset, src)  # (pose, note): the first standing one is used
-        candidates.append((src.rest_rotations, "rest pose"))
+        # (pose, note): the first standing one is used. A preset's pose stands along +Y by
+        # definition; on a rig whose bone axes are not the preset's it does not, and is left
+        # out. The rig's own poses may stand along +Z (a Z-up rig): turned Y up.
+        candidates = [(p, note) for p, note in _preset_poses(preset, src) if self._stands_y_up(p)]
+        candidates.append((self._y_up_pose(src.rest_rotations), "rest pose"))
         if calibration_pose is not None:
-            candidates.append((np.asarray(calibration_pose, float), "first frame of the clip"))
+            candidates.append((self._y_up_pose(np.asarray(calibration_pose, float)), "first frame of the clip"))
         pose = next((p for p, note in candidates if self._plausible(p) and not self.notes.append(f"calibrated on the {note}")), None)
         if pose is None:
             raise RigMapError(f"{where}: none of the rig's reference poses ({', '.join(n for _, n in candidates)}) is a standing pose "
@@ -282,6 +300,21 @@ class RigMap:
             self.notes.append("not a parent chain: " + ", ".join(
                 f"{src.names[j]} placed from {src.names[a]}" for j, a, _ in self.placements))
 
+    def _y_up_pose(self, pose):
+        """A reference pose standing along +Z (a Z-up rig) turned Y up (``upaxis``)."""
+        m, src = self.mapping, self.source
+        q = upaxis.pose_up_rotation(pose, src.offsets, src.parents, m["Hips"], m["Head"])
+        return pose if q is None else upaxis.turn_roots(pose, src.offsets, src.parents, q)[0]
+
+    def _stands_y_up(self, pose) -> bool:
+        m, src = self.mapping, self.source
+        up = upaxis.up_directions(np.asarray(pose)[None], src.offsets[None], src.parents, m["Hips"], m["Head"])[0]
+        return bool(up[1] > np.sqrt(0.5))
+
+    def up_rotation(self, clip: Clip):
+        """The world rotation that turns a clip on the source rig Y up (Z-up motion), or None."""
+        return upaxis.clip_up_rotation(clip, self.mapping["Hips"], self.mapping["Head"])
+
     def _foot_forward(self, g: np.ndarray, p: np.ndarray, side: str) -> np.ndarray | None:
         """Ankle to toe of one mapped foot in world space (the mapped toe, else the foot's
         first child joint or End Site), or None."""
@@ -350,8 +383,15 @@ class RigMap:
         return quat.inv_rotate(parent_rot, hips_world - parent_pos)
 
     def to_lafan1(self, clip: Clip) -> Clip:
-        """The clip on the LaFAN1 skeleton (cm, same fps and keys)."""
+        """The clip on the LaFAN1 skeleton (cm, same fps and keys; a Z-up clip turned Y up)."""
         self._check_clip(clip)
+        if self.turned is not None:
+            out = self._unturn(clip)
+            q = upaxis.clip_up_rotation(out, 0, self.target.index("Head"))
+            return out if q is None else upaxis.turn_clip(out, q)
+        q = self.up_rotation(clip)
+        if q is not None:
+            clip = upaxis.turn_clip(clip, q)
         Gs, Ps = fk(clip.rotations, clip.positions, self.source.parents)
         T = clip.num_frames
         deltas = {tj: quat.mul_inv(Gs[:, sj], self.source_ref[sj])
@@ -369,9 +409,28 @@ class RigMap:
     def from_lafan1(self, clip: Clip, like: Clip | None = None) -> Clip:
         """A LaFAN1 clip carried back onto the source rig. ``like`` (a clip on the
         source rig) supplies the translations of joints above the hips and of animated
-        non-root joints (its first frame), when given."""
+        non-root joints (its first frame), when given, and the up axis: a Z-up ``like``
+        gets a Z-up result."""
         if not clip.skeleton.same_topology(self.target):
             raise InputError(f"{clip.source or 'clip'}: from_lafan1 needs a clip on the LaFAN1 skeleton")
+        if self.turned is not None:
+            R, s = self.turned
+            if like is not None and like.skeleton.same_topology(self.source):
+                q = upaxis.clip_up_rotation(self._unturn(like), 0, self.target.index("Head"))
+                if q is not None:
+                    clip = upaxis.turn_clip(clip, quat.inv(q))
+            c = Clip.from_root(self.target, clip.rotations, clip.positions[:, 0] * s, fps=clip.fps, keys=clip.keys.copy(),
+                               name=clip.name, source=clip.source, meta=dict(clip.meta))
+            c = upaxis.rebase_bones(c, R)
+            pos = np.repeat(self.source.offsets[None], c.num_frames, axis=0)
+            pos[:, 0] = c.positions[:, 0]
+            return Clip(self.source, c.rotations, pos, fps=clip.fps, keys=clip.keys.copy(), name=clip.name,
+                        source=clip.source, meta=dict(clip.meta))
+        q = None
+        if like is not None and like.skeleton.same_topology(self.source):
+            q = self.up_rotation(like)
+            if q is not None:
+                like = upaxis.turn_clip(like, q)
         src = self.source
         T = clip.num_frames
         Gt, Pt = fk(clip.rotations, clip.positions, self.target.parents)
@@ -396,6 +455,8 @@ class RigMap:
             want = gp[:, a] + quat.rotate(gr[:, a], r)
             p = src.parents[j]
             pos[:, j] = want if p < 0 else quat.inv_rotate(gr[:, p], want - gp[:, p])
+        if q is not None:
+            local, pos = upaxis.turn_roots(local, pos, src.parents, quat.inv(q))
         return Clip(src, local, pos, fps=clip.fps, keys=clip.keys.copy(), name=clip.name, source=clip.source, meta=dict(clip.meta))
 
     def _check_clip(self, clip: Clip) -> None:
@@ -467,12 +528,20 @@ def check_output(rm: RigMap, out: Clip, lafan: Clip, where: str = "", tolerance:
     height. Returns the worst excess (fraction of body height, <= tolerance)."""
     if not out.skeleton.same_topology(rm.source) or not lafan.skeleton.same_topology(rm.target) or out.num_frames != lafan.num_frames:
         raise RigMapError(f"{where or 'output'}: the clip to check is not the rig map's source clip of the same length")
+    scale = rm.scale
+    if rm.turned is not None:                # compared as it was carried: on LaFAN1's axes, in cm, Y up
+        out, scale = rm._unturn(out), 1.0
+        q = upaxis.clip_up_rotation(out, 0, rm.target.index("Head"))
+    else:
+        q = rm.up_rotation(out)              # a Z-up rig's clip is compared turned Y up, as it was mapped
+    if q is not None:
+        out = upaxis.turn_clip(out, q)
     _, ps = fk(out.rotations, out.positions, rm.source.parents)
     _, pl = fk(lafan.rotations, lafan.positions, rm.target.parents)
     names = [n for n, j in rm.mapping.items() if j is not None]
     src = np.array([rm.mapping[n] for n in names])
     tgt = np.array([rm.target.index(n) for n in names])
-    err = np.linalg.norm(ps[:, src] * rm.scale - pl[:, tgt], axis=-1)  # (T, K)
+    err = np.linalg.norm(ps[:, src] * scale - pl[:, tgt], axis=-1)  # (T, K)
     allow = np.array([rm.bounds.get(n, 0.0) for n in names])
     H = rm.body_height or 1.0
     excess = (err - allow[None]) / H

@@ -1,0 +1,96 @@
+"""Z-up clips in a Y-up format (BVH from Blender / 3ds Max): found from the motion, turned Y up
+for the model and back. References: hand-computed turns, and the same capture written Y up."""
+import numpy as np
+import pytest
+
+from usdinbetween.interchange import quat, upaxis
+from usdinbetween.interchange.bvh import read_bvh, write_bvh
+from usdinbetween.interchange.clip import Clip
+from usdinbetween.interchange.kinematics import clip_fk
+from usdinbetween.interchange.skeleton import lafan1
+from usdinbetween.runtime.cli import main
+
+from test_cli import WALK
+
+# +90 deg about X: Y up -> Z up (what a Z-up tool writes)
+TO_Z = np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])
+
+
+def test_the_turn_by_hand():
+    assert np.allclose(quat.rotate(upaxis.Z_UP_TO_Y_UP, [0.0, 0.0, 1.0]), [0, 1, 0])
+    assert np.allclose(quat.rotate(upaxis.Z_UP_TO_Y_UP, [0.0, 1.0, 0.0]), [0, 0, -1])
+    up = np.array([[0, 0, 1.0]] * 3 + [[0, 1.0, 0]])         # 3 of 4 frames along +Z
+    assert upaxis.is_z_up(up)
+    assert not upaxis.is_z_up(up[[0, 3, 3, 3]])
+    assert not upaxis.is_z_up(-up)                              # upside down is motion, not a convention
+
+
+def test_a_skeleton_turned_as_a_whole_is_found_with_its_scale():
+    L = lafan1().offsets
+    got = upaxis.bone_frame_rotation(quat.rotate(TO_Z, L) * 0.01, L)
+    assert got is not None
+    q, s = got
+    assert s == pytest.approx(0.01)
+    assert quat.angle(q, TO_Z) < 1e-9
+    assert upaxis.bone_frame_rotation(L, L) is None             # not turned
+    bent = quat.rotate(TO_Z, L)
+    bent[5] = L[5] * 2                                          # one bone another way: not a whole turn
+    assert upaxis.bone_frame_rotation(bent, L) is None
+
+
+def _z_up_variants(walk):
+    """The walk written Z up: only the root turned; and every bone turned (a Blender export)."""
+    q = TO_Z
+    root_only = upaxis.turn_clip(walk, q)
+    baked = upaxis.rebase_bones(walk, q)
+    return {"root": root_only, "baked": baked}
+
+
+def test_rebased_bones_give_the_turned_positions():
+    walk = read_bvh(WALK)
+    baked = upaxis.rebase_bones(walk, TO_Z)
+    assert np.allclose(clip_fk(baked)[1], quat.rotate(TO_Z, clip_fk(walk)[1]), atol=1e-9)
+
+
+@pytest.mark.parametrize("variant", ["root", "baked"])
+def test_z_up_lafan1_walk_fills_as_the_y_up_one(tmp_path, variant):
+    """The sample walk written Z up fills exactly as written Y up (turned), and stays Z up;
+    before, the model saw a character lying down (20+ cm off, exit 0)."""
+    walk = read_bvh(WALK)
+    z = _z_up_variants(walk)[variant]
+    src = tmp_path / f"walk_z_{variant}.bvh"
+    write_bvh(z, src)
+    assert main([str(src), "--keys", "15", "-o", str(tmp_path / "z.bvh")]) == 0
+    assert main([str(WALK), "--keys", "15", "-o", str(tmp_path / "y.bvh")]) == 0
+    pz = clip_fk(read_bvh(tmp_path / "z.bvh"))[1]
+    py = clip_fk(read_bvh(tmp_path / "y.bvh"))[1]
+    assert np.abs(quat.rotate(upaxis.Z_UP_TO_Y_UP, pz) - py).max() < 0.5     # cm (BVH text rounding)
+    head, hips = lafan1().index("Head"), 0
+    assert np.all(pz[:, head, 2] - pz[:, hips, 2] > 30)                      # the output stands along +Z
+
+
+def test_z_up_rig_with_a_standing_rest_pose(tmp_path):
+    """A Mixamo-named rig whose rest pose is a standing T-pose, exported Z up (offsets and
+    rotations in Z-up world, as Blender's BVH exporter writes): the same fill as Y up."""
+    from rigs import mixamo_rig, random_lafan1_motion
+    from usdinbetween.interchange.rigmap import RigMap
+    rng = np.random.default_rng(3)
+    rig = mixamo_rig(rng, frames="identity")
+    motion = random_lafan1_motion(rng, T=61, amplitude=0.3)
+    y = RigMap.build(rig, None).from_lafan1(motion)
+    z = upaxis.rebase_bones(y, TO_Z)
+    for name, c in (("y", y), ("z", z)):
+        write_bvh(c, tmp_path / f"{name}.bvh")
+        assert main([str(tmp_path / f"{name}.bvh"), "--keys", "20", "-o", str(tmp_path / f"{name}.out.bvh")]) == 0
+    pz = clip_fk(read_bvh(tmp_path / "z.out.bvh"))[1]
+    py = clip_fk(read_bvh(tmp_path / "y.out.bvh"))[1]
+    assert np.abs(quat.rotate(upaxis.Z_UP_TO_Y_UP, pz) - py).max() < 0.5
+
+
+def test_inbetweener_refuses_a_z_up_lafan1_clip():
+    from usdinbetween.interchange.errors import InputError
+    from usdinbetween.runtime.inbetween import Inbetweener
+    walk = upaxis.turn_clip(read_bvh(WALK), TO_Z)
+    walk.source = "walk_z.bvh"
+    with pytest.raises(InputError, match="walk_z.bvh: LaFAN1's skeleton, but the character stands along"):
+        Inbetweener().fill(walk)
