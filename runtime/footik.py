@@ -95,7 +95,7 @@ def _lpos(root, offsets, T):
     return lpos
 
 
-PLANTED_SPEED_CM = 1.0       # horizontal cm/frame below which a low foot is held (30 fps: 30 cm/s)
+PLANTED_SPEED_CM = 1.0       # cm/frame (3D) below which a low foot is held (30 fps: 30 cm/s)
 PLANTED_HEIGHT_CM = 3.0      # within this of the joint's lowest height in the window
 LOCK_HEIGHT_CM = 5.0         # a predicted contact holds a foot only within this of its lowest height in the window
 LOCK_SPEED_CM = 2.5          # ... and only while the foot, unlocked, moves slower than this per frame (3D)
@@ -111,11 +111,10 @@ def contact_strength(contacts, threshold: float = THRESHOLD) -> np.ndarray:
     return 1.0 - smooth_below(contacts, threshold - CONTACT_BAND, threshold + CONTACT_BAND)
 
 
-def _slow(gpos, speed_cm: float, horizontal: bool) -> np.ndarray:
-    """(T, 4), 0..1: each contact joint moving slower than ``speed_cm`` per frame (soft,
-    :data:`SOFT`), horizontally (XZ) or in 3D; frame t: the motion from frame t-1."""
+def _slow(gpos, speed_cm: float) -> np.ndarray:
+    """(T, 4), 0..1: each contact joint moving slower than ``speed_cm`` per frame in 3D (soft,
+    :data:`SOFT`); frame t: the motion from frame t-1."""
     p = np.asarray(gpos, dtype=np.float64)[:, list(CONTACT_JOINTS)]
-    p = p[..., [0, 2]] if horizontal else p
     v = np.linalg.norm(np.diff(p, axis=0), axis=-1)
     v = np.concatenate([v[:1], v], axis=0)
     return smooth_below(v, speed_cm * (1 - SOFT), speed_cm * (1 + SOFT))
@@ -131,13 +130,15 @@ def _low(gpos, height_cm: float) -> np.ndarray:
 def planted(gpos, speed_cm: float = PLANTED_SPEED_CM, height_cm: float = PLANTED_HEIGHT_CM) -> np.ndarray:
     """(T, 4) contacts of the motion itself, 0..1: a contact joint [LeftFoot, LeftToe,
     RightFoot, RightToe] near its lowest height in the window that moves slower than
-    ``speed_cm`` per frame horizontally: a foot that should be planted but slides. The foot
+    ``speed_cm`` per frame (3D: a toe still landing, moving down fast, is not planted yet;
+    holding it where it first came within reach dipped the knee 2.4 cm for a frame): a
+    foot that should be planted but slides. The foot
     lock holds these as well as the model's predicted contacts, so a model that predicts too
     few contacts (or none, on motion unlike its training data) still gets planted feet. Both
     limits are soft (:data:`SOFT`): a foot just at a limit is half held."""
     if len(gpos) < 2:
         return np.zeros((len(gpos), len(CONTACT_JOINTS)))
-    return _slow(gpos, speed_cm, horizontal=True) * _low(gpos, height_cm)
+    return _slow(gpos, speed_cm) * _low(gpos, height_cm)
 
 
 def lockable(gpos, speed_cm: float = LOCK_SPEED_CM, height_cm: float = LOCK_HEIGHT_CM) -> np.ndarray:
@@ -150,7 +151,7 @@ def lockable(gpos, speed_cm: float = LOCK_SPEED_CM, height_cm: float = LOCK_HEIG
     motion instead of being pinned and dropped into the key."""
     if len(gpos) < 2:
         return np.ones((len(gpos), len(CONTACT_JOINTS)))
-    return _slow(gpos, speed_cm, horizontal=False) * _low(gpos, height_cm)
+    return _slow(gpos, speed_cm) * _low(gpos, height_cm)
 
 
 def foot_sliding(gpos, contacts, threshold: float = THRESHOLD, frames=None) -> float:

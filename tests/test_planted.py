@@ -12,12 +12,12 @@ def test_low_slow_feet_are_planted_fast_or_lifted_ones_are_not():
     g[:, lf] = [10.0, 8.0, 0.0]                                   # still, at its lowest height
     g[:, lt, 0] = np.arange(T) * 0.5                              # sliding slowly (0.5 cm/frame) on the floor
     g[:, rf, 2] = np.arange(T) * 4.0                              # striding (4 cm/frame): swing
-    g[:, rt, 1] = np.r_[0.0, np.full(T - 1, 20.0)]                # lifted 20 cm after the first frame
+    g[:, rt, 1] = np.r_[0.0, 0.0, np.full(T - 2, 20.0)]           # lifted 20 cm after the second frame
     p = footik.planted(g)
     assert p.shape == (T, 4)
     assert p[:, 0].all() and p[:, 1].all()
     assert not p[:, 2].any()
-    assert p[0, 3] == 1 and not p[1:, 3].any()
+    assert p[:2, 3].all() and not p[2:, 3].any()
 
 
 def test_planted_is_soft_at_its_limits():
@@ -26,11 +26,13 @@ def test_planted_is_soft_at_its_limits():
     lf, lt, rf, rt = footik.CONTACT_JOINTS
     g[:, lf, 0] = np.arange(T) * footik.PLANTED_SPEED_CM          # exactly at the speed limit: half held
     g[:, lt, 1] = footik.PLANTED_HEIGHT_CM                          # exactly at the height limit above the
-    g[0, lt, 1] = 0.0                                               # lowest frame: half held (from frame 1)
+    g[0, lt, 1] = 0.0                                               # lowest frame: half held (from frame 2;
+                                                                    # frame 1 moves up to it)
     g[:, rf, 0] = np.arange(T) * footik.PLANTED_SPEED_CM * (1 + footik.SOFT)   # at the upper end: free
     p = footik.planted(g)
     np.testing.assert_allclose(p[:, 0], 0.5)
-    np.testing.assert_allclose(p[1:, 1], 0.5)
+    np.testing.assert_allclose(p[2:, 1], 0.5)
+    assert p[1, 1] == 0.0
     np.testing.assert_allclose(p[:, 2], 0.0)
     b = footik.CONTACT_BAND
     np.testing.assert_allclose(footik.contact_strength(np.array([0.0, 0.5 - b, 0.5, 0.5 + b, 1.0])), [0, 0, 0.5, 1, 1])
@@ -91,6 +93,18 @@ def test_the_lock_is_linear_in_the_gap_length():
     assert peak < 20e6, peak                 # the quadratic version needs 3.2 GB per array
     assert w.shape == (T,) and anchor.shape == (T, 3)
     np.testing.assert_allclose(w[[0, 1, 15, 16, 17]], [0.0, 1 / 3, 2 / 3, 1 / 3, 0.0])         # by hand
+
+
+def test_a_toe_still_landing_is_not_planted():
+    """A toe coming down 4 cm/frame with no horizontal motion, within reach of the floor: not
+    planted until it stops (held where it first came within reach, it dipped the knee 2.4 cm
+    for one frame on the sample walk)."""
+    T = 6
+    g = np.zeros((T, 22, 3))
+    lt = footik.CONTACT_JOINTS[1]
+    g[:, lt, 1] = [8.0, 4.0, 0.0, 0.0, 0.0, 0.0]
+    p = footik.planted(g)[:, 1]
+    assert p[1] == 0.0 and p[2] == 0.0 and np.all(p[3:] == 1.0)
 
 
 def test_a_predicted_contact_is_held_only_low_and_slow():
