@@ -214,7 +214,9 @@ def _all_of(stage, schema_name: str) -> list:
     return [p for p in Usd.PrimRange.Stage(stage, pred) if p.GetTypeName() == schema_name]
 
 
-def _find_skeleton(stage, path: str, skeleton_path=None):
+def _find_skeleton(stage, path: str, skeleton_path=None, animation=None):
+    """The Skeleton: the one named, the only one, or the one whose skel:animationSource is the
+    named ``animation`` (a stage with several characters: picking one's animation picks it)."""
     skels = _all_of(stage, "Skeleton")
     listing = ", ".join(str(p.GetPath()) for p in skels[:20]) or "none"
     if skeleton_path is not None:
@@ -224,8 +226,20 @@ def _find_skeleton(stage, path: str, skeleton_path=None):
         return prim
     if not skels:
         raise InputError(f"{path}: no UsdSkel Skeleton prim in the stage; nothing to animate")
+    if len(skels) > 1 and animation is not None:
+        want = _bound_animation(stage, skels[0], path, animation).GetPath()
+        users = []
+        for sk in skels:
+            try:
+                if _bound_animation(stage, sk, path).GetPath() == want:
+                    users.append(sk)
+            except InputError:
+                pass
+        if len(users) == 1:
+            return users[0]
     if len(skels) > 1:
-        raise InputError(f"{path}: {len(skels)} Skeleton prims ({listing}); choose one with skeleton_path")
+        raise InputError(f"{path}: {len(skels)} Skeleton prims ({listing}); choose one with --skeleton PATH, "
+                         "or name the animation of the one you mean (--animation /path/to/SkelAnimation)")
     return skels[0]
 
 
@@ -439,7 +453,7 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
     _, _, Tf, Usd, _, UsdSkel, _ = _pxr()
     path = str(path)
     stage = _open_stage(path)
-    skel_prim = _find_skeleton(stage, path, skeleton_path)
+    skel_prim = _find_skeleton(stage, path, skeleton_path, animation)
     anim_prim = _bound_animation(stage, skel_prim, path, animation)
     anim = UsdSkel.Animation(anim_prim)
     where = f"{path}: SkelAnimation {anim_prim.GetPath()}"
@@ -461,13 +475,14 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
     if not np.isfinite(span) or span + 1 > limits.MAX_FRAMES:
         raise InputError(f"{path}: time code range [{start:g}, {end:g}] has more than {limits.MAX_FRAMES:,} frames "
                          f"(the limit); check startTimeCode/endTimeCode")
-    T = int(np.floor(span + 1e-6)) + 1
-    limits.check_frames(f"{path}: time code range [{start:g}, {end:g}]", T, 1, tcps)
-    times = start + np.arange(T, dtype=np.float64)
+    step = _time_step(samples, start, tcps)
+    T = int(np.floor(span / step + 1e-6)) + 1
+    limits.check_frames(f"{path}: time code range [{start:g}, {end:g}]", T, 1, tcps / step)
+    times = start + step * np.arange(T, dtype=np.float64)
 
     info = _skeleton_info(stage, skel_prim, path, start)
     off = 1 if info.synthetic_root else 0
-    limits.check_frames(f"{path}: time code range [{start:g}, {end:g}]", T, len(info.names), tcps)
+    limits.check_frames(f"{path}: time code range [{start:g}, {end:g}]", T, len(info.names), tcps / step)
     anim_tokens = [str(t) for t in (anim.GetJointsAttr().Get() or [])]
     limits.check_joints(where, len(anim_tokens))
     index = {t: i + off for i, t in enumerate(info.tokens)}
@@ -512,8 +527,16 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
         limits.check_values(f"{where}: translations", t, "translation")
         pos[:, dst] = t
     warn = list(info.warnings)
-    if scales is not None and not np.allclose(scales[np.isfinite(scales)], 1.0, atol=1e-3):
-        warn.append("animated scales differ from 1; scale is ignored")
+    joint_scales = None
+    if scales is not None and len(src) and not np.allclose(scales[np.isfinite(scales)], 1.0, atol=1e-3):
+        sc_ = scales[:, src]
+        if not np.isfinite(sc_).all() or (sc_ <= 0).any():
+            raise InputError(f"{where}: scales must be finite and positive")
+        # carried beside the motion: the model ignores scale; the keys keep their own on output
+        joint_scales = np.ones((T, len(info.names), 3))
+        joint_scales[:, dst] = sc_
+        warn.append("animated scales differ from 1: kept at the keys and interpolated between them; "
+                    "the motion is generated without them")
 
     # Units and frame: file units -> cm, skeleton space -> world Y up (root joint only).
     sc = info.frame_scale
@@ -545,7 +568,13 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
     if key_times is None:
         key_times = np.asarray(samples, dtype=np.float64)
     if key_times.size:
-        k = np.rint(key_times - start).astype(np.int64)
+        x = (key_times - start) / step
+        off = np.abs(x - np.rint(x)) > 1e-3
+        if off.any():
+            tc = float(key_times[np.argmax(off)])
+            raise InputError(f"{where}: a key at time code {tc:g} is between frames (frames are every {step:g} time "
+                             f"codes from {start:g}, {tcps:g} per second); keys must be on frames: bake or retime the keys")
+        k = np.rint(x).astype(np.int64)
         keys[k[(k >= 0) & (k < T)]] = True
     if not keys.any() and not samples:
         keys[:] = True  # only default values: a single still pose, authored
@@ -557,13 +586,51 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
     meta = dict(format="usd", path=str(Path(path).resolve()), skeleton_path=info.prim_path,
                 animation_path=str(anim_prim.GetPath()), metersPerUnit=info.meters_per_unit,
                 upAxis=info.up_axis, start_time_code=start, end_time_code=end, timeCodesPerSecond=tcps,
+                time_codes_per_frame=step,
                 joint_tokens=list(info.tokens), synthetic_root=info.synthetic_root,
                 cm_per_unit=info.meters_per_unit * 100.0,
                 root_frame=dict(rotation=info.frame_q.tolist(), translation=info.frame_t.tolist(),
                                 scale=info.frame_scale / (info.meters_per_unit * 100.0)),
                 warnings=warn)
-    clip = Clip(skeleton, rot, pos, fps=tcps, keys=keys, name=anim_prim.GetName(), source=path, meta=meta)
+    if joint_scales is not None:
+        meta["joint_scales"] = joint_scales
+    clip = Clip(skeleton, rot, pos, fps=tcps / step, keys=keys, name=anim_prim.GetName(), source=path, meta=meta)
     return clip
+
+
+def _time_step(samples, start: float, tcps: float) -> float:
+    """Time codes per frame: 1, unless the samples lie on a finer regular grid (a sublayer
+    authored at 30 per second composed into a 24 per second stage: every 0.8) that is at
+    least 10 frames per second. Keys off every such grid are refused by the caller."""
+    x = np.asarray(samples, dtype=np.float64) - start
+    if not len(x) or np.all(np.abs(x - np.rint(x)) <= 1e-3):
+        return 1.0
+    d = np.diff(np.unique(x))
+    d = d[d > 1e-6]
+    if not len(d):
+        return 1.0
+    step = float(d.min())
+    if tcps / step >= 10.0 and np.all(np.abs(x / step - np.rint(x / step)) <= 1e-3):
+        return tcps / round(tcps / step, 6)        # 0.8 rather than 0.7999999999999998: 30 fps, not 30.000000000000007
+    return 1.0
+
+
+def _key_scales(clip: Clip):
+    """(T, J, 3) joint scales to write: the clip's authored ones (``meta['joint_scales']``,
+    from a USD input) on its keys, linear between them, held outside; None when none."""
+    s = clip.meta.get("joint_scales")
+    if s is None:
+        return None
+    s = np.asarray(s, dtype=np.float64)
+    if s.shape != (clip.num_frames, len(clip.skeleton), 3):
+        return None                      # another clip's (a transition's B): not this one's frames
+    k = np.flatnonzero(clip.keys)
+    if not len(k):
+        return s
+    f = np.arange(clip.num_frames)
+    flat = s[k].reshape(len(k), -1)
+    out = np.stack([np.interp(f, k, flat[:, i]) for i in range(flat.shape[1])], axis=-1)
+    return out.reshape(s.shape)
 
 
 # --- writing ---------------------------------------------------------------------
@@ -608,15 +675,19 @@ def _to_file_space(clip: Clip, fq, ft, fs, synthetic: bool):
     return rot, pos
 
 
-def _author_animation(stage, layer, anim_path, tokens, rot, pos, keys_tc, start):
+def _author_animation(stage, layer, anim_path, tokens, rot, pos, keys_tc, start, scales=None, step: float = 1.0):
     """Define a SkelAnimation at ``anim_path`` (in the stage's current edit target) with
-    one sample per frame; rot (T, J, 4) w-first, pos (T, J, 3), file units."""
+    one sample per frame; rot (T, J, 4) w-first, pos (T, J, 3), file units; ``scales``
+    (T, J, 3) time-sampled when given, else a constant 1."""
     _, Sdf, _, Usd, _, UsdSkel, Vt = _pxr()
     anim = UsdSkel.Animation.Define(stage, anim_path)
     anim.CreateJointsAttr(tokens)
     t_attr = anim.CreateTranslationsAttr()
     r_attr = anim.CreateRotationsAttr()
-    anim.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((len(tokens), 3), dtype=np.float16)))
+    s_attr = anim.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((len(tokens), 3), dtype=np.float16)))
+    if scales is not None:
+        for f in range(scales.shape[0]):
+            s_attr.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales[f], dtype=np.float16)), start + f * step)
     anim.GetPrim().SetCustomDataByKey(KEYS_CUSTOM_DATA, Vt.DoubleArray([float(k) for k in keys_tc]))
     et = stage.GetEditTarget()
     t_spec, r_spec = et.MapToSpecPath(t_attr.GetPath()), et.MapToSpecPath(r_attr.GetPath())
@@ -625,7 +696,7 @@ def _author_animation(stage, layer, anim_path, tokens, rot, pos, keys_tc, start)
     px = np.ascontiguousarray(pos, dtype=np.float32)
     with Sdf.ChangeBlock():
         for f in range(q.shape[0]):
-            tc = start + f
+            tc = start + f * step
             layer.SetTimeSample(t_spec, tc, Vt.Vec3fArray.FromNumpy(px[f]))
             layer.SetTimeSample(r_spec, tc, Vt.QuatfArray.FromNumpy(qx[f]))
     return anim
@@ -688,8 +759,11 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
         base, k = anim_name, 1
         while anim_name in taken:  # never merge into a prim the template already has
             anim_name, k = f"{base}_{k}", k + 1
+        step = 1.0
         if same_file and isinstance(clip.meta.get("start_time_code"), (int, float)):
             start = float(clip.meta["start_time_code"])
+            st_ = clip.meta.get("time_codes_per_frame")
+            step = float(st_) if isinstance(st_, (int, float)) and st_ > 0 else 1.0
         else:
             start = float(tstage.GetStartTimeCode()) if tstage.HasAuthoredTimeCodeRange() else 0.0
         fq, ft, fs = info.frame_q, info.frame_t, info.frame_scale
@@ -702,6 +776,7 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
         skel_path = info.prim_path
         up = UsdGeom.GetStageUpAxis(tstage)
         mpu = UsdGeom.GetStageMetersPerUnit(tstage)
+        playback_fps = float(tstage.GetFramesPerSecond())   # the playback rate as the input composes it
         dp = tstage.GetDefaultPrim()
         default_prim = dp.GetName() if dp else None
         if default_prim is None:
@@ -710,7 +785,7 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
         del tstage
     else:
         replace_path = None
-        start = 0.0
+        start, step = 0.0, 1.0
         fq, ft, fs = quat.identity(), np.zeros(3), 1.0
         synthetic = False
         order = np.arange(len(clip.skeleton))
@@ -720,6 +795,7 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
             root_name = "Rig"
         skel_path = f"/{root_name}/Skeleton"
         up, mpu, default_prim = UsdGeom.Tokens.y, 0.01, root_name
+        playback_fps = fps
 
     T_max = max(c.num_frames for c in clips)
     with atomic_path(path) as tmp:
@@ -742,10 +818,10 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
                     raise InputError(f"{path}: cannot compose the template {template}: {errors[0]}")
             UsdGeom.SetStageUpAxis(stage, up)
             UsdGeom.SetStageMetersPerUnit(stage, mpu)
-            stage.SetTimeCodesPerSecond(fps)
-            stage.SetFramesPerSecond(fps)
+            stage.SetTimeCodesPerSecond(fps * step)
+            stage.SetFramesPerSecond(playback_fps)
             stage.SetStartTimeCode(start)
-            stage.SetEndTimeCode(start + T_max - 1)
+            stage.SetEndTimeCode(start + (T_max - 1) * step)
             if template is None:
                 skel_root = UsdSkel.Root.Define(stage, f"/{default_prim}")
                 stage.SetDefaultPrim(skel_root.GetPrim())
@@ -769,8 +845,10 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
 
             def author(c: Clip, at=None):
                 rot, pos = _to_file_space(c, fq, ft, fs, synthetic)
-                keys_tc = start + np.nonzero(c.keys)[0]
-                _author_animation(stage, layer, at or anim_path, tokens, rot[:, order], pos[:, order], keys_tc, start)
+                keys_tc = start + step * np.nonzero(c.keys)[0]
+                sc = _key_scales(c)
+                _author_animation(stage, layer, at or anim_path, tokens, rot[:, order], pos[:, order], keys_tc, start,
+                                  None if sc is None else sc[:, order], step)
 
             if variations:
                 if replace_path:

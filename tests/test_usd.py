@@ -325,7 +325,7 @@ def test_several_skeletons(tmp_path):
             '    def SkelAnimation "Anim"\n    {\n        uniform token[] joints = ["b"]\n'
             '        quatf[] rotations = [(1,0,0,0)]\n        float3[] translations = [(0,0,0)]\n    }\n}\n')
     p = _stage_with(tmp_path, "two.usda", body)
-    with pytest.raises(InputError, match=r"2 Skeleton prims \(/A/S1, /A/S2\); choose one with skeleton_path"):
+    with pytest.raises(InputError, match=r"2 Skeleton prims \(/A/S1, /A/S2\); choose one with --skeleton PATH"):
         read_usd(p)
     with pytest.raises(InputError, match="no skel:animationSource.*SkelAnimations in the stage: /A/Anim"):
         read_usd(p, skeleton_path="/A/S2")
@@ -333,6 +333,84 @@ def test_several_skeletons(tmp_path):
     assert clip.skeleton.names == ["b"] and clip.num_frames == 1
     with pytest.raises(InputError, match="no Skeleton prim at /A/S3"):
         read_usd(p, skeleton_path="/A/S3")
+
+
+def test_the_animation_named_picks_its_skeleton(tmp_path):
+    """Two characters in one stage: naming one's SkelAnimation (its path) picks the Skeleton
+    bound to it (it was refused as '2 Skeleton prims', with no way from transition / info)."""
+    rest = "[((1,0,0,0),(0,1,0,0),(0,0,1,0),(0,0,0,1))]"
+    body = ""
+    for c, j in (("A", "a"), ("B", "b")):
+        body += (f'def SkelRoot "{c}"\n{{\n    def Skeleton "S" (\n        prepend apiSchemas = ["SkelBindingAPI"]\n    )\n    {{\n'
+                 f'        uniform token[] joints = ["{j}"]\n        uniform matrix4d[] restTransforms = {rest}\n'
+                 f'        rel skel:animationSource = </{c}/S/Anim>\n'
+                 f'        def SkelAnimation "Anim"\n        {{\n            uniform token[] joints = ["{j}"]\n'
+                 f'            quatf[] rotations = [(1,0,0,0)]\n            float3[] translations = [(0,0,0)]\n        }}\n    }}\n}}\n')
+    p = _stage_with(tmp_path, "two.usda", body)
+    assert read_usd(p, animation="/B/S/Anim").skeleton.names == ["b"]
+    assert read_usd(p, animation="/A/S/Anim").skeleton.names == ["a"]
+    with pytest.raises(InputError, match="2 Skeleton prims"):
+        read_usd(p)
+
+
+def _sparse_stage(tmp_path, name, tcps=24.0, fps=None, key_tcs=(1001, 1011, 1021), scale=None) -> Path:
+    """A 3-joint stage keyed at ``key_tcs`` (time codes), optional framesPerSecond and a
+    constant non-unit scale on joint 1."""
+    path = tmp_path / name
+    stage = Usd.Stage.CreateNew(str(path))
+    UsdGeom.SetStageUpAxis(stage, "Y")
+    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
+    stage.SetTimeCodesPerSecond(tcps)
+    if fps is not None:
+        stage.SetFramesPerSecond(fps)
+    stage.SetStartTimeCode(key_tcs[0])
+    stage.SetEndTimeCode(key_tcs[-1])
+    root = UsdSkel.Root.Define(stage, "/Char")
+    stage.SetDefaultPrim(root.GetPrim())
+    skel = UsdSkel.Skeleton.Define(stage, "/Char/Skel")
+    tokens = ["Hips", "Hips/Spine", "Hips/Spine/Head"]
+    skel.CreateJointsAttr(tokens)
+    m = np.tile(np.eye(4), (3, 1, 1))
+    m[1:, 3, 1] = 20.0
+    skel.CreateRestTransformsAttr(Vt.Matrix4dArray.FromNumpy(m))
+    anim = UsdSkel.Animation.Define(stage, "/Char/Skel/Anim")
+    anim.CreateJointsAttr(tokens)
+    rng = np.random.default_rng(1)
+    for k, tc in enumerate(key_tcs):
+        q = quat.normalize(np.array([[1, 0, 0, 0]] * 3) + rng.normal(size=(3, 4)) * 0.1)
+        anim.CreateRotationsAttr().Set(Vt.QuatfArray.FromNumpy(np.concatenate([q[:, 1:], q[:, :1]], 1).astype(np.float32)), tc)
+        anim.CreateTranslationsAttr().Set(Vt.Vec3fArray.FromNumpy(np.array([[k * 5.0, 90, 0], [0, 20, 0], [0, 20, 0]], np.float32)), tc)
+        if scale is not None:
+            s = np.ones((3, 3), np.float16)
+            s[1] = scale
+            anim.CreateScalesAttr().Set(Vt.Vec3hArray.FromNumpy(s), tc)
+    UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPrim().GetPath()])
+    stage.GetRootLayer().Save()
+    return path
+
+
+def test_a_key_between_frames_is_refused(tmp_path):
+    """A key at time code 1013.5 (24 per second from 1001) was moved to 1013 (5 cm, exit 0)."""
+    p = _sparse_stage(tmp_path, "sub.usda", key_tcs=(1001, 1013.5, 1026))
+    with pytest.raises(InputError, match=r"a key at time code 1013.5 is between frames .*from 1001, 24 per second"):
+        read_usd(p)
+
+
+def test_frames_per_second_and_scales_are_kept(tmp_path):
+    """The output layer keeps the input's framesPerSecond (60 time codes per second played at
+    30: it was set to 60) and its authored joint scales at the keys (they were written as 1:
+    the keys moved by the scale's share), linear between them."""
+    src = _sparse_stage(tmp_path, "s.usda", tcps=60.0, fps=30.0, key_tcs=(0, 10, 20), scale=1.2)
+    clip = read_usd(src)
+    clip.rotations[1:10] = clip.rotations[0]          # any in-between motion
+    out = tmp_path / "out.usda"
+    write_usd(clip, out, template=str(src), replace=True)
+    st = Usd.Stage.Open(str(out))
+    assert st.GetTimeCodesPerSecond() == 60.0 and st.GetFramesPerSecond() == 30.0
+    a = UsdSkel.Animation(st.GetPrimAtPath("/Char/Skel/Anim"))
+    for tc in (0, 5, 10, 20):
+        assert np.allclose(np.asarray(a.GetScalesAttr().Get(tc), np.float64)[1], 1.2, atol=1e-3)
+    assert np.allclose(np.asarray(a.GetScalesAttr().Get(5), np.float64)[0], 1.0)
 
 
 def test_animation_bound_to_nothing(tmp_path):
@@ -425,3 +503,22 @@ def test_failed_write_leaves_previous_file(tmp_path, monkeypatch):
     assert sorted(os.listdir(tmp_path)) == ["keep.usda"]  # no temporary file left behind
     monkeypatch.undo()
     assert_same_clip(clip, read_usd(out))
+
+
+def test_samples_on_a_finer_grid_are_frames(tmp_path):
+    """Samples every 0.8 time codes at 24 per second (a 30 fps layer composed into a 24 fps
+    stage) are 30 fps frames, written back at their own time codes (they were rounded onto
+    whole time codes: keys moved)."""
+    tcs = [0.8 * k for k in range(11)]
+    src = _sparse_stage(tmp_path, "grid.usda", tcps=24.0, key_tcs=tcs)
+    clip = read_usd(src)
+    assert clip.fps == pytest.approx(30.0) and clip.num_frames == 11 and clip.keys.all()
+    clip.keys[4] = False
+    out = tmp_path / "out.usda"
+    write_usd(clip, out, template=str(src), replace=True)
+    st = Usd.Stage.Open(str(out))
+    a = UsdSkel.Animation(st.GetPrimAtPath("/Char/Skel/Anim"))
+    assert np.allclose(a.GetRotationsAttr().GetTimeSamples(), tcs)
+    back = read_usd(out)
+    assert np.nonzero(back.keys)[0].tolist() == [0, 1, 2, 3, 5, 6, 7, 8, 9, 10]
+    assert rot_error(back.rotations, clip.rotations) < ROT_TOL
