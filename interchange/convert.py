@@ -139,6 +139,9 @@ def convert_dataset(src, out_dir, rig: str | None = "lafan1", workers: int | Non
         raise UsdInbetweenError(f"{src}: no such file or folder")
     if src.is_dir() and out_dir.exists() and out_dir.resolve() == src.resolve():
         raise UsdInbetweenError(f"{out_dir}: the output folder is the input folder; its BVH files would be overwritten")
+    if src.is_dir() and src.resolve() in out_dir.resolve().parents:
+        raise UsdInbetweenError(f"{out_dir}: the output folder is inside the input folder {src}; the next run would "
+                                "convert its own output again: write it elsewhere")
     items = _members(src)
     if not items:
         raise UsdInbetweenError(f"{src}: no .bvh files (or .tar.xz archives of them) found")

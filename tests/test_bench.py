@@ -104,13 +104,29 @@ def test_bench_tiny_model_row(bandai_dir, tmp_path, tiny_onnx):
 
 def test_bench_model_errors(bandai_dir, tmp_path, monkeypatch):
     args = ["--data", str(bandai_dir), "--split", "bandai", "--out", str(tmp_path / "r.json"), "--no-progress"]
-    with pytest.raises(InputError, match="no such model"):
+    with pytest.raises(ModelError, match="no such model file; pass a shipped model's name"):
         bench.main(args + ["--model", str(tmp_path / "missing.onnx")])
     fake = tmp_path / "m.onnx"
     fake.write_bytes(b"x")
     monkeypatch.setitem(sys.modules, "usdinbetween.runtime.inbetween", None)   # import fails
     with pytest.raises(ModelError, match="onnx_generator"):
         bench.main(args + ["--model", str(fake)])
+
+
+def test_bench_takes_shipped_model_names(tmp_path):
+    """`bench --model NAME` resolves a shipped model's name as `usdinbetween --model` does;
+    an unknown name is refused with the names."""
+    from usdinbetween.runtime.registry import names
+    g = bench.load_model_generator("rmi-bandai", 1)
+    assert Path(g.stepper.path).name == "rmi-bandai.onnx"
+    with pytest.raises(ModelError, match="no shipped model is named 'nosuch'; the shipped models are " + names()[0]):
+        bench.load_model_generator("nosuch")
+
+
+def test_bench_output_that_is_a_folder_is_refused_first(tmp_path, bandai_dir, monkeypatch):
+    monkeypatch.setattr(bench.data, "load_windows", lambda *a, **k: pytest.fail("ran before checking --out"))
+    with pytest.raises(InputError, match="--out is a folder"):
+        bench.main(["--data", str(bandai_dir), "--split", "bandai", "--out", str(tmp_path), "--no-progress"])
 
 
 def test_bench_bad_input_exits_2(tmp_path, bandai_dir, capsys):

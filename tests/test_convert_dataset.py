@@ -36,6 +36,9 @@ def test_dataset_conversion_drops_the_tpose_and_never_writes_into_its_input(tmp_
     assert main(["convert-dataset", str(src), str(src), "--workers", "1"]) == 2
     assert "output folder is the input folder" in capsys.readouterr().err
     assert (src / "01_01.bvh").read_bytes() == before
+    assert main(["convert-dataset", str(src), str(src / "converted"), "--workers", "1"]) == 2
+    assert "inside the input folder" in capsys.readouterr().err   # the next run would convert its own output
+    assert not (src / "converted").exists()
     assert main(["convert-dataset", str(src), str(tmp_path / "out"), "--workers", "1"]) == 0
     assert "1 files started with a reference pose" in capsys.readouterr().out
     assert read_bvh(tmp_path / "out" / "01_01.bvh").num_frames == c.num_frames

@@ -217,6 +217,18 @@ def test_real_bandai_bvh_is_refused_until_converted(tmp_path):
 
 # --- cache --------------------------------------------------------------------------
 
+def test_a_truncated_cache_is_rebuilt(tmp_path, capsys):
+    """A cache file cut short (a full disk, a killed run) is rebuilt, not a BadZipFile traceback."""
+    d, cache = tmp_path / "data", tmp_path / "cache"
+    write_set(d, [("walk1_subject5.bvh", 120)])
+    w1 = data.load_windows(d, "lafan1", "test", cache_dir=cache, progress=False)
+    f = next(cache.glob("*.npz"))
+    f.write_bytes(f.read_bytes()[:200])
+    w2 = data.load_windows(d, "lafan1", "test", cache_dir=cache, progress=False)
+    assert np.array_equal(w1.rot, w2.rot)
+    assert "rebuilding" in capsys.readouterr().err
+
+
 def test_cache_is_reused_invalidated_and_versioned(tmp_path, monkeypatch, capsys):
     d = tmp_path / "data"
     cache = tmp_path / "cache"

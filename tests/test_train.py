@@ -92,6 +92,50 @@ def test_nan_loss_stops_naming_iteration_and_a_finite_checkpoint(dataset, tmp_pa
             assert torch.isfinite(v).all(), k
 
 
+def test_interrupted_run_saves_and_resumes_with_clean_metrics(dataset, tmp_path, monkeypatch, capsys):
+    """Ctrl-C (or SIGTERM) in the middle of a run saves the checkpoint at the iteration reached
+    and says so (it lost up to ckpt-minutes of work); the metrics rows logged after the
+    checkpoint a run resumes from are dropped (they came twice, backwards)."""
+    run = tmp_path / "int"
+    real = loop.Trainer.train_step
+
+    def step(self):
+        if self.it == 4:
+            raise KeyboardInterrupt
+        return real(self)
+
+    monkeypatch.setattr(loop.Trainer, "train_step", step)
+    with pytest.raises(KeyboardInterrupt):
+        train(dataset, run, "--iterations", "50", "--ckpt-minutes", "100")
+    assert loop.load_checkpoint(run / "checkpoint.pt")["it"] == 4
+    assert "interrupted at iteration 4; checkpoint" in capsys.readouterr().err
+    monkeypatch.setattr(loop.Trainer, "train_step", real)
+    with open(run / "metrics.jsonl", "a") as f:
+        f.write('{"it": 40, "time": 1.0}\n{"it": 4')          # rows past the checkpoint, one cut short
+    assert train(dataset, run, "--iterations", "8") == 0
+    import json
+    its = [json.loads(r)["it"] for r in (run / "metrics.jsonl").read_text().splitlines()]
+    assert its == [2, 4, 6, 8]
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--batch", "0"], "--batch must be at least 1"),
+    (["--hidden", "0"], "--hidden must be at least 1"),
+    (["--lr", "-1"], "--lr must be 0 or more"),
+])
+def test_bad_numbers_are_refused_before_a_run_exists(dataset, tmp_path, args, match):
+    with pytest.raises(InputError, match=match):
+        loop.main(["--data", str(dataset), "--split", "bandai", "--run", str(tmp_path / "r"), *args])
+    assert not (tmp_path / "r").exists()
+
+
+def test_abbreviated_options_are_not_taken(dataset, tmp_path):
+    """`--sig 0.3` was expanded to --sigma by argparse but not seen by the resume check: the
+    change was silently ignored. Only whole option names are taken."""
+    with pytest.raises(SystemExit):
+        train(dataset, tmp_path / "r", "--iterations", "1", "--sig", "0.3")
+
+
 def test_export_and_bad_checkpoints(dataset, tmp_path):
     assert train(dataset, tmp_path / "e", "--iterations", "2") == 0
     ck = tmp_path / "e" / "checkpoint.pt"

@@ -17,11 +17,16 @@ def main(argv=None) -> int:
     import importlib
     from usdinbetween.interchange.errors import UsdInbetweenError
     mod = importlib.import_module(commands[argv[0]])
+    from usdinbetween.interchange import fileio
+    fileio.cleanup_on_sigterm()          # a run stopped while saving leaves no temporary file
     try:
         return int(mod.main(argv[1:]) or 0)
     except UsdInbetweenError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:            # the trainer has saved its checkpoint and said so
+        print("interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

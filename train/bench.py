@@ -27,6 +27,7 @@ METRICS = (("l2q", "L2Q", "{:6.3f}"), ("l2p", "L2P", "{:6.3f}"), ("npss", "NPSS"
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
+        allow_abbrev=False,
         prog="python -m usdinbetween.train bench",
         description="In-betweening benchmark: L2Q, L2P and NPSS of the zero-velocity and "
                     "interpolation baselines (and an ONNX model) on a split's test windows.")
@@ -54,9 +55,10 @@ def machine() -> str:
 
 
 def load_model_generator(path, threads: int = 0):
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such model file")
+    """The generator of a model given by a shipped model's name or an ONNX path (as
+    ``usdinbetween --model`` takes it; an unknown name lists the shipped ones)."""
+    from usdinbetween.runtime.registry import resolve
+    path = resolve(path)
     try:
         from usdinbetween.runtime.inbetween import onnx_generator
     except ImportError as e:
@@ -124,8 +126,15 @@ def in_place_windows(w):
     return out
 
 
+def _check_output_file(p, what: str) -> None:
+    if p and Path(p).is_dir():
+        raise InputError(f"{p}: {what} is a folder; give a file name (e.g. {Path(p) / ('bench.json' if what == '--out' else 'bench.png')})")
+
+
 def run(data_dir, split, out, model=None, plot=None, cache=None, past=metrics.N_PAST,
         progress=True, log=print, threads: int = 0, stats_split=None, stats_data=None, in_place: bool = False) -> dict:
+    _check_output_file(out, "--out")
+    _check_output_file(plot, "--plot")
     if not (1 <= past <= metrics.N_PAST):
         raise InputError(f"--past must be between 1 and {metrics.N_PAST} (got {past})")
     data._splits.check_split(split)

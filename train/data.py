@@ -30,6 +30,7 @@ import hashlib
 import json
 import os
 import sys
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -303,7 +304,7 @@ def _read_cache(path: Path, keys=None) -> dict | None:
             return {k: z[k] for k in (z.files if keys is None else keys)}
     except InputError:
         raise
-    except (OSError, ValueError, KeyError, EOFError) as e:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
         print(f"note: unreadable window cache {path} ({e}); rebuilding", file=sys.stderr)
         return None
 

@@ -375,7 +375,7 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bo
 
 def main(argv=None) -> int:
     from .loop import load_checkpoint
-    ap = argparse.ArgumentParser(prog="python -m usdinbetween.train export", description=__doc__,
+    ap = argparse.ArgumentParser(allow_abbrev=False, prog="python -m usdinbetween.train export", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("checkpoint", nargs="?", help="training checkpoint (not with --from-onnx)")
     ap.add_argument("-o", "--output", required=True)

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from usdinbetween.interchange import quat
+from usdinbetween.interchange import fileio, quat
 from usdinbetween.interchange.errors import InputError
 from usdinbetween.interchange.features import foot_contacts
 from usdinbetween.interchange.kinematics import fk
@@ -567,6 +567,22 @@ class Trainer:
         run_avg = {}
         self.log(f"generator {param_count(self.gen) / 1e6:.2f} M parameters, LSTM {self.gen.cfg.hidden}; "
                  f"{self.n_windows} windows; device {self.device}; world {self.world}; from iteration {self.it}")
+        if self.rank == 0 and metrics.exists():
+            _truncate_metrics(metrics, self.it)      # rows logged after the checkpoint resumed from
+        try:
+            self._loop(cfg, ck_path, metrics, total, budget, t_start, elapsed0, last_ck, bar, run_avg)
+        except (KeyboardInterrupt, fileio.Terminated):
+            bar.close()
+            if self.rank == 0:
+                save_checkpoint(ck_path, self.state())
+                self.log(f"interrupted at iteration {self.it}; checkpoint {ck_path} saved (rerun the command to resume)")
+            raise
+        bar.close()
+        if self.rank == 0:
+            save_checkpoint(ck_path, self.state())
+            self.log(f"stopped at iteration {self.it}, {self.elapsed / 60:.1f} min of training; checkpoint {ck_path}")
+
+    def _loop(self, cfg, ck_path, metrics, total, budget, t_start, elapsed0, last_ck, bar, run_avg) -> None:
         while self.it < total:
             self.apply_lr()
             log, _, _ = self.train_step()
@@ -600,10 +616,21 @@ class Trainer:
                         self.log(f"(curve plot skipped: {e})")
             if done:
                 break
-        bar.close()
-        if self.rank == 0:
-            save_checkpoint(ck_path, self.state())
-            self.log(f"stopped at iteration {self.it}, {self.elapsed / 60:.1f} min of training; checkpoint {ck_path}")
+
+
+def _truncate_metrics(path: Path, it: int) -> None:
+    """Keep the metrics rows up to iteration ``it`` (a resumed run logs the rest again)."""
+    rows = path.read_text().splitlines()
+    keep = []
+    for r in rows:
+        try:
+            if json.loads(r).get("it", 0) <= it:
+                keep.append(r)
+        except ValueError:
+            continue                       # a line cut by a kill: dropped
+    if len(keep) != len(rows):
+        with fileio.atomic_open(path, "w") as f:
+            f.write("".join(k + "\n" for k in keep))
 
 
 # schedule fields a resumed run may change when they are given on the command line
@@ -614,7 +641,7 @@ RESUME_OVERRIDES = {"lr_decay_it", "lr_decay", "trans_max", "ckpt_minutes", "log
 def parse_args(argv):
     d = TrainConfig()
     m = ModelConfig()
-    ap = argparse.ArgumentParser(prog="python -m usdinbetween.train train", description=__doc__,
+    ap = argparse.ArgumentParser(allow_abbrev=False, prog="python -m usdinbetween.train train", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, help="folder of LaFAN1-skeleton BVH files")
     ap.add_argument("--split", default=d.split, help="split rule: " + ", ".join(sorted(SPLITS)))
@@ -671,8 +698,22 @@ def check_resume(cfg: "TrainConfig", a, given: set[str], where) -> None:
                          "starts from its weights)")
 
 
+def _check_ranges(a) -> None:
+    """Numbers that must be positive, refused before anything is written."""
+    for name in ("batch", "hidden", "iterations", "window", "trans_min", "trans_max", "n_past", "threads"):
+        least = 0 if name in ("threads", "iterations") else 1     # 0 iterations: an export of the start point
+        v = getattr(a, name, None)
+        if v is not None and isinstance(v, (int, float)) and v < least:
+            raise InputError(f"--{name.replace('_', '-')} must be at least {least} (got {v})")
+    if not getattr(a, "lr", 1.0) >= 0:
+        raise InputError(f"--lr must be 0 or more (got {a.lr})")
+    if not getattr(a, "minutes", 0.0) >= 0:
+        raise InputError(f"--minutes must be 0 (no limit) or more (got {a.minutes})")
+
+
 def main(argv=None) -> int:
     a = parse_args(argv)
+    _check_ranges(a)
     from .splits import check_split
     check_split(a.split)
     run = Path(a.run)
