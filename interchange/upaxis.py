@@ -66,10 +66,10 @@ def turn_clip(clip, q):
     return clip.copy(rotations=rot, positions=pos)
 
 
-def bone_frame_rotation(offsets, ref_offsets, tol: float = 0.02):
+def bone_frame_rotation(offsets, ref_offsets, tol: float = 0.02, allow_identity: bool = False):
     """``(R, s)`` (R as w, x, y, z) with ``offsets`` = s R ``ref_offsets`` for every bone (least
     squares, Kabsch), when that fits within ``tol`` of the bones' lengths and R is not the
-    identity; else None. A skeleton whose bones are all turned by one rotation is the
+    identity (unless ``allow_identity``); else None. A skeleton whose bones are all turned by one rotation is the
     reference skeleton exported from a tool with other axes (LaFAN1 through Blender's BVH
     export: offsets, rotations and root in Z-up world)."""
     o = np.asarray(offsets, dtype=np.float64)[1:]
@@ -82,9 +82,13 @@ def bone_frame_rotation(offsets, ref_offsets, tol: float = 0.02):
     s = float(np.sum(sv * np.array([1.0, 1.0, d])) / max(np.sum(r * r), 1e-12))
     if s <= 0 or np.any(np.linalg.norm(o - s * r @ R.T, axis=1) > tol * np.linalg.norm(o, axis=1) + 1e-6 * s):
         return None
+    if abs(s - 1.0) < 1e-3:
+        s = 1.0                                   # the same units (offsets rounded in the file)
     q = quat.from_matrix(R)
     if quat.angle(q, quat.identity(())) < np.radians(1.0):
-        return None
+        if not allow_identity:
+            return None
+        q = quat.identity(())
     return q, s
 
 

@@ -207,3 +207,21 @@ def test_inbetweener_refuses_lafan1_names_in_metres():
     walk.source = "walk_m.bvh"
     with pytest.raises(InputError, match=r"walk_m.bvh: LaFAN1's joints, but its bones are 0.01x"):
         Inbetweener().fill(walk)
+
+
+def test_lafan1_skeleton_under_other_names_fills_as_lafan1(tmp_path):
+    """The sample walk's skeleton with its joints renamed UE-style (pelvis, thigh_l, ...): carried
+    exactly, the same fill as under LaFAN1's names (it was calibrated on the clip's first frame,
+    a walking pose: up to 40 cm off, a forearm turned 97 deg)."""
+    walk = read_bvh(WALK)
+    ue = {"Hips": "pelvis", "Spine": "spine_01", "Spine1": "spine_02", "Spine2": "spine_03", "Neck": "neck_01", "Head": "head"}
+    for s, x in (("Left", "l"), ("Right", "r")):
+        ue.update({s + "UpLeg": f"thigh_{x}", s + "Leg": f"calf_{x}", s + "Foot": f"foot_{x}", s + "Toe": f"ball_{x}",
+                   s + "Shoulder": f"clavicle_{x}", s + "Arm": f"upperarm_{x}", s + "ForeArm": f"lowerarm_{x}", s + "Hand": f"hand_{x}"})
+    renamed = walk.copy(skeleton=walk.skeleton.copy(names=[ue[n] for n in walk.skeleton.names]))
+    write_bvh(renamed, tmp_path / "ue.bvh")
+    assert run(tmp_path / "ue.bvh", "--keys", "15", "-o", tmp_path / "ue.out.bvh") == 0
+    assert run(WALK, "--keys", "15", "-o", tmp_path / "ref.bvh") == 0
+    _, p = clip_fk(read_bvh(tmp_path / "ue.out.bvh"))
+    _, ref = clip_fk(read_bvh(tmp_path / "ref.bvh"))
+    assert np.abs(p - ref).max() < 0.01

@@ -170,20 +170,26 @@ class RigMap:
         rm = cls(source=skeleton, mapping=mapping, preset=pname, notes=notes, structure=structure)
         rm._calibrate(preset_data, calibration_pose, where)
         lafan = lafan1()
-        if skeleton.same_topology(lafan) and all(mapping.get(n) == i for i, n in enumerate(lafan.names)):
-            rm.turned = upaxis.bone_frame_rotation(skeleton.offsets, lafan.offsets)
-            if rm.turned is not None:       # LaFAN1 in other axes: carried exactly, no calibration pose needed
+        if (len(skeleton) == len(lafan) and np.array_equal(skeleton.parents, lafan.parents)
+                and all(mapping.get(n) == i for i, n in enumerate(lafan.names))):
+            # LaFAN1's skeleton under other names, in other units or axes: carried exactly by
+            # one turn and scale, with no calibration pose to choose (a first-frame calibration
+            # of a renamed LaFAN1 rig put its forearm 97 deg off)
+            rm.turned = upaxis.bone_frame_rotation(skeleton.offsets, lafan.offsets, allow_identity=True)
+            if rm.turned is not None:
                 rm.scale = 1.0 / rm.turned[1]
-                rm.notes.append(f"LaFAN1's skeleton with every bone turned {np.degrees(quat.angle(rm.turned[0], quat.identity(()))):.0f} deg "
-                                "(exported in other axes): carried by that turn")
+                deg = np.degrees(quat.angle(rm.turned[0], quat.identity(())))
+                rm.notes.append("LaFAN1's skeleton" + (f" with every bone turned {deg:.0f} deg (exported in other axes)" if deg > 1 else "")
+                                + (f", scaled {rm.turned[1]:.3g}x" if abs(rm.turned[1] - 1) > 1e-3 else "") + ": carried exactly")
         return rm
 
     def _unturn(self, clip: Clip) -> Clip:
         """A clip on a turned LaFAN1 source (``turned``) as a LaFAN1 clip: bones turned back, cm."""
         R, s = self.turned
         c = upaxis.rebase_bones(clip, quat.inv(R))
-        return Clip.from_root(self.target, c.rotations, c.positions[:, 0] / s, fps=clip.fps, keys=clip.keys.copy(),
-                              name=clip.name, source=clip.source, meta=dict(clip.meta))
+        # the rig's own bone lengths (within 2 % of LaFAN1's), as a LaFAN1 file of it would carry
+        return Clip(self.target, c.rotations, c.positions / s, fps=clip.fps, keys=clip.keys.copy(),
+                    name=clip.name, source=clip.source, meta=dict(clip.meta))
 
     @staticmethod
     def _auto(skeleton: Skeleton, calibration_pose, where: str):
