@@ -754,7 +754,9 @@ def main(argv=None) -> int:
     tr.build(stats)
     if ck is not None:
         tr.restore(ck)
-        tr.log(f"resumed {ck_path} at iteration {tr.it}")
+        tr.log(f"resumed {ck_path} at iteration {tr.it}"
+               + (f"; --init {a.init} is not used (the run's own checkpoint is; give a new --run-dir to start from it)"
+                  if a.init else ""))
     elif a.init:
         tr.init_weights(a.init)
     if tr.rank == 0:
