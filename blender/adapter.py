@@ -11,7 +11,6 @@ parent composed with the pose bone's loc / rot channels (pose scale is not carri
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,9 +22,9 @@ from usdinbetween.interchange import quat, resample
 from usdinbetween.interchange.clip import Clip
 from usdinbetween.interchange.errors import InputError
 from usdinbetween.interchange.skeleton import Skeleton
+from usdinbetween.interchange.upaxis import Z_UP_TO_Y_UP   # -90 deg about X: (x, y, z) -> (x, z, -y)
 
 MODEL_FPS = 30.0
-Z_UP_TO_Y_UP = np.array([math.sqrt(0.5), -math.sqrt(0.5), 0.0, 0.0])   # -90 degrees about X: (x, y, z) -> (x, z, -y)
 ROOT_JOINT = "<armature>"
 
 
@@ -330,6 +329,15 @@ def new_action_like(src, name: str):
     act = src.copy()
     act.name = name
     return act
+
+
+def check_assignable(obj, what: str) -> None:
+    """Refuse, before any work, a result that would have to be assigned while the armature's
+    action is being edited in NLA tweak mode (Blender makes the assignment read-only then)."""
+    ad = obj.animation_data
+    if ad is not None and getattr(ad, "use_tweak_mode", False):
+        raise InputError(f"{obj.name}: the action is being edited in NLA tweak mode, so {what} cannot be assigned; "
+                         "leave tweak mode (Tab in the NLA editor) or use Replace Action")
 
 
 def assign(obj, action) -> None:

@@ -90,17 +90,19 @@ def n_gaps(obj, scene) -> int:
 def fill(obj, scene, opts: Options, replace: bool = False, progress=None):
     """Fill every gap of the active armature's action; returns (action, report)."""
     rig, action, data, clip = _prepared(obj, scene)
+    if not replace:
+        adapter.check_assignable(obj, "a new action")
     out, report = _fill_clip(rig, data, clip, opts, seed=opts.seed, sigma=opts.sigma, progress=progress)
     target = action if replace else adapter.new_action_like(action, f"{action.name}.inbetween")
     try:
         adapter.write_action(rig, target, data, out, data.frames)
+        if target is not action:
+            adapter.assign(obj, target)
     except BaseException:
         if target is not action:
             import bpy
             bpy.data.actions.remove(target)
         raise
-    if target is not action:
-        adapter.assign(obj, target)
     return target, report
 
 
@@ -111,6 +113,7 @@ def variations(obj, scene, opts: Options, k: int, progress=None):
     if k < 1:
         raise InputError(f"variations: K must be at least 1 (got {k})")
     rig, action, data, clip = _prepared(obj, scene)
+    adapter.check_assignable(obj, "the variations")
     sigma = opts.sigma if opts.sigma > 0 else 0.5
     results = [_fill_clip(rig, data, clip, opts, seed=opts.seed + i, sigma=sigma, progress=progress)[0]
                for i in range(k)]
@@ -121,11 +124,11 @@ def variations(obj, scene, opts: Options, k: int, progress=None):
             made.append(act)
             adapter.write_action(rig, act, data, out, data.frames)
             act.use_fake_user = True
+        adapter.assign(obj, made[0])
     except BaseException:
         for act in made:
             bpy.data.actions.remove(act)
         raise
-    adapter.assign(obj, made[0])
     return made
 
 
@@ -139,6 +142,7 @@ def transition(obj, scene, opts: Options, action_a, action_b, frames: int, align
         raise InputError("transition: choose the two actions (A, then B)")
     rig = adapter.rig_of(obj)
     adapter.check_drivers_and_constraints(obj)
+    adapter.check_assignable(obj, "the transition")
     fps = adapter.scene_fps(scene)
     da = adapter.read_action(rig, action_a, all_keys=True)
     db = adapter.read_action(rig, action_b, all_keys=True)
@@ -157,8 +161,8 @@ def transition(obj, scene, opts: Options, action_a, action_b, frames: int, align
     try:
         frames_out = da.frames[0] + np.arange(out.num_frames)
         adapter.write_action(rig, act, None, out, frames_out)
+        adapter.assign(obj, act)
     except BaseException:
         bpy.data.actions.remove(act)
         raise
-    adapter.assign(obj, act)
     return act

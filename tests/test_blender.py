@@ -265,6 +265,19 @@ def scenario_bad(out, glb, corrupt):
     res["constraint"] = _bl_run(bpy, "fill")
     res["constraint_unchanged"] = _bl_state(bpy) == state
     obj.pose.bones["calf_l"].constraints.remove(c)
+    # the action edited in NLA tweak mode: a new action cannot be assigned (it failed with a raw
+    # AttributeError and left the new actions behind)
+    track = obj.animation_data.nla_tracks.new()
+    track.strips.new(act.name, 50, act)
+    obj.animation_data.action = None
+    obj.animation_data.use_tweak_mode = True
+    state = _bl_state(bpy)
+    res["tweak_fill"] = _bl_run(bpy, "fill", replace=False)
+    res["tweak_variations"] = _bl_run(bpy, "variations", count=2)
+    res["tweak_unchanged"] = _bl_state(bpy) == state and sorted(a.name for a in bpy.data.actions) == state["actions"]
+    obj.animation_data.use_tweak_mode = False
+    obj.animation_data.nla_tracks.remove(track)
+    obj.animation_data.action = act
     # keys only on bones the rig map does not drive (neck_02 is absorbed by the UE5 map)
     only = act.copy()
     cb = adapter.channelbag(only, obj)
@@ -554,5 +567,7 @@ def test_bad_input_is_one_clear_report_and_changes_nothing(blender):
     one("bad_rig", "cannot map the rig")
     one("unmapped_keys", "keys only bones the rig map does not drive", "neck_02")
     one("one_key", "1 keyed frame", "at least two keys")
-    for k in ("missing_model", "corrupt_model", "constraint", "bad_rig", "unmapped_keys", "one_key"):
+    one("tweak_fill", "tweak mode", "replace action")
+    one("tweak_variations", "tweak mode")
+    for k in ("missing_model", "corrupt_model", "constraint", "bad_rig", "unmapped_keys", "one_key", "tweak"):
         assert d[k + "_unchanged"], k
