@@ -1069,7 +1069,7 @@ def _write_gltf(clip: Clip, path, template=None, variations=None, animation_name
         animation_name = str(clip.meta.get("animation_name") or animation_name)
         names = [animation_name] + [f"{animation_name}_{k}" for k in range(1, len(clips))]
     else:
-        names = [animation_name] if not variations else [f"{animation_name}_{k}" for k in range(len(clips))]
+        names = [animation_name] + [f"{animation_name}_{k}" for k in range(1, len(clips))]
     for k, (name, c) in enumerate(zip(names, clips)):
         _add_animation(g, blob, c, name, nodes, fq, ft_cm, fs, time_offset, at=at if k == 0 else None)
     _write_file(g, blob, path)

@@ -175,7 +175,9 @@ def cmd_fill(a) -> int:
     if template and Path(template).suffix.lower()[:4] != out_path.suffix.lower()[:4] and not (
             {Path(template).suffix.lower(), out_path.suffix.lower()} <= {".gltf", ".glb"}):
         template = None  # another format family: write a standalone file
-    kw = {"template": template, "replace": True} if template else {}
+    # another format: a new file whose animation keeps the source animation's name
+    kw = {"template": template, "replace": True} if template else (
+        {"animation_name": clip.name or Path(a.file).stem} if out_path.suffix.lower() != ".bvh" else {})
     if variations > 1:
         kw["variations"] = [c for c, _ in results]
     _write(results[0][0], out_path, **kw)

@@ -129,7 +129,9 @@ def test_template_keeps_everything_and_replaces_by_name(tmp_path):
     out2 = tmp_path / "again.gltf"
     write_gltf(base, out2, template=out, variations=[base, edited])
     g = load_json(out2)
-    assert [a["name"] for a in g["animations"]] == ["idle", "inbetween", "inbetween_0", "inbetween_1"]
+    # the first variation under the name (replacing it), the others <name>_1, ... (README)
+    assert [a["name"] for a in g["animations"]] == ["idle", "inbetween", "inbetween_1"]
+    assert_same_clip(base, read_gltf(out2, animation="inbetween"))
     assert g["meshes"] == _glb_json(src)["meshes"] and g["skins"] == _glb_json(src)["skins"]
     assert_same_clip(edited, read_gltf(out2, animation="inbetween_1"))
     assert_valid(out)
