@@ -585,3 +585,13 @@ def test_cubic_rotation_keys_in_opposite_hemispheres(tmp_path):
     assert c.num_frames == 3
     half = np.radians(30) / 2
     assert rot_error(c.rotations[1, 1], np.array([np.cos(half), 0, 0, np.sin(half)])) < 1e-5
+
+
+def test_a_clip_cut_at_an_odd_time_keeps_its_common_rate(tmp_path):
+    """Keys every frame at 30 fps from 1.001 s (a clip cut out of a longer one): 30 fps from its
+    first key, not a rate within 0.5 % of 30 that the absolute times would also fit."""
+    nodes = [{"name": "root", "children": [1]}, {"name": "child", "translation": [0, 1, 0]}]
+    t = (1.001 + np.arange(12) / 30.0)[:, None]
+    q = [[0, 0, np.sin(0.05 * k), np.cos(0.05 * k)] for k in range(12)]
+    p = build(tmp_path, "cut.gltf", nodes, [{"joints": [0, 1]}], [(1, "rotation", "t", "r", "LINEAR")], {"t": t, "r": q})
+    assert read_gltf(p).fps == 30
