@@ -85,6 +85,7 @@ _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "M
 _FPS_CANDIDATES = (30.0, 24.0, 25.0, 60.0, 50.0, 48.0, 120.0, 100.0, 90.0, 240.0,
                    30000 / 1001, 60000 / 1001, 24000 / 1001, 15.0, 12.0)
 _ALIGN_TOL = 0.02   # frames: a key time within this of a frame lies on it
+_UNREADABLE_EXTENSIONS = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 _UNIT_TOL = 1e-2    # |norm - 1| above this is refused; below it quaternions are normalised
 EXTRAS_KEY = "usdinbetween"
 
@@ -202,6 +203,11 @@ def _load(path) -> _Doc:
         if raw[:4] == b"glTF":
             raise InputError(f"{path}: it looks like a binary glTF (.glb) file; rename it to .glb")
         gltf, bin_chunk = _parse_json(raw, path), None
+    req = gltf.get("extensionsRequired") if isinstance(gltf, dict) else None
+    blocked = [e for e in (req if isinstance(req, list) else []) if e in _UNREADABLE_EXTENSIONS]
+    if blocked:
+        raise InputError(f"{path}: requires {blocked[0]}, which compresses buffer data usdinbetween cannot decode; "
+                         "decompress the file first (e.g. gltf-transform copy, or gltfpack without -c)")
     folder = p.parent
     buffers = []
     for i, b in enumerate(_list(gltf, "buffers", path)):
@@ -440,6 +446,20 @@ def _rig(doc: _Doc, skin_index: int) -> _Rig:
     parent = _parents_of(doc)
     jset = set(joints)
     warn: list[str] = []
+    # Nodes between a joint and its nearest joint ancestor (a skin listing only weighted
+    # bones, as Unity and Maya write it) are part of the skeleton: their transforms and
+    # animation are read and written like the joints'.
+    between = []
+    for j in joints:
+        chain = []
+        for a in _ancestors(j, parent):
+            if a in jset:
+                between += [c for c in chain if c not in between]
+                break
+            chain.append(a)
+    if between:
+        joints = list(joints) + between
+        jset.update(between)
 
     def joint_parent(j):
         for a in _ancestors(j, parent):
@@ -654,7 +674,8 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     path = str(path)
     ai = _pick_animation(doc, animation)
     anim = doc.gltf["animations"][ai]
-    aname = anim.get("name") or f"animation_{ai}"
+    raw_name = anim.get("name") if isinstance(anim.get("name"), str) else None
+    aname = raw_name or f"animation_{ai}"
     rig = _rig(doc, _pick_skin(doc, anim))
     warn = list(rig.warnings)
     index = {n: k for k, n in enumerate(rig.nodes)}
@@ -662,9 +683,12 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     where = f"{path}: animation {aname!r}"
 
     chans = []
+    above = set(_ancestors(rig.nodes[0], _parents_of(doc)))
     for ci, ch in enumerate(anim.get("channels") or []):
         tgt = ch.get("target") or {}
         node, prop = tgt.get("node"), tgt.get("path")
+        if node in above and prop in ("translation", "rotation") and f"above:{node}" not in warn:
+            warn.append(f"above:{node}")
         if node not in index or prop not in ("translation", "rotation", "scale"):
             continue
         si = ch.get("sampler")
@@ -759,6 +783,12 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     rot[:, 0] = quat.mul(rig.frame_q, rot[:, 0])
     rot = quat.unroll(rot, axis=0)
 
+    moved = [int(w[6:]) for w in warn if w.startswith("above:")]
+    warn = [w for w in warn if not w.startswith("above:")]
+    if moved:
+        nm = _node_names(doc, moved)
+        warn.append(f"node {nm[0]!r} above the skeleton is animated (root motion on a parent node); only its node "
+                    "transform is used, not its animation: bake that motion onto the root joint to have it in-betweened")
     for w in warn:
         warnings.warn(f"{path}: {w}", stacklevel=2)
     skin = doc.gltf["skins"][rig.skin]
@@ -766,6 +796,7 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
                         units="centimeters", up_axis="Y", name=skin.get("name") or Path(path).stem)
     meta = dict(format="gltf", path=str(Path(path).resolve()), skin=rig.skin, joint_nodes=list(rig.nodes),
                 extra_root=rig.extra_root, animation=ai, animation_name=aname, time_offset=t0,
+                source_animation_name=raw_name,
                 root_frame=dict(rotation=rig.frame_q.tolist(), translation=(rig.frame_t * 100.0).tolist(),
                                 scale=sc / 100.0),
                 warnings=warn)
@@ -1074,9 +1105,17 @@ def _write_gltf(clip: Clip, path, template=None, variations=None, animation_name
     if replace and same_file and isinstance(clip.meta.get("animation"), int):
         at = clip.meta["animation"]
         animation_name = str(clip.meta.get("animation_name") or animation_name)
-        names = [animation_name] + [f"{animation_name}_{k}" for k in range(1, len(clips))]
+        own = clip.meta.get("source_animation_name", animation_name)
     else:
-        names = [animation_name] + [f"{animation_name}_{k}" for k in range(1, len(clips))]
+        own = animation_name
+    # the others <name>_1, ...: names no other animation of the file has (a user's walk_1 is kept)
+    taken = {a.get("name") for i, a in enumerate(g.get("animations") or []) if isinstance(a, dict) and i != at}
+    names, k = [own if isinstance(own, str) else animation_name], 1
+    while len(names) < len(clips):
+        cand = f"{animation_name}_{k}"
+        if cand not in taken:
+            names.append(cand)
+        k += 1
     for k, (name, c) in enumerate(zip(names, clips)):
         _add_animation(g, blob, c, name, nodes, fq, ft_cm, fs, time_offset, at=at if k == 0 else None)
     _write_file(g, blob, path)

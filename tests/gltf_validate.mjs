@@ -37,8 +37,10 @@ try {
       return new Uint8Array(await readFile(p));
     },
   });
-  console.log(JSON.stringify(report, null, 1));
-  process.exit(report.issues.numErrors > 0 ? 1 : 0);
+  // exitCode, not exit(): node then leaves only once stdout is written (exit() cut a piped
+  // report off at 64 KiB)
+  process.exitCode = report.issues.numErrors > 0 ? 1 : 0;
+  process.stdout.write(JSON.stringify(report, null, 1) + '\n');
 } catch (e) {
   console.error(`cannot validate ${file}: ${e && e.message ? e.message : e}`);
   process.exit(2);

@@ -595,3 +595,58 @@ def test_a_clip_cut_at_an_odd_time_keeps_its_common_rate(tmp_path):
     q = [[0, 0, np.sin(0.05 * k), np.cos(0.05 * k)] for k in range(12)]
     p = build(tmp_path, "cut.gltf", nodes, [{"joints": [0, 1]}], [(1, "rotation", "t", "r", "LINEAR")], {"t": t, "r": q})
     assert read_gltf(p).fps == 30
+
+
+def test_nodes_between_skin_joints_are_part_of_the_skeleton(tmp_path):
+    """A skin listing only weighted bones (Unity, Maya): the node between two joints keeps its
+    transform and animation. root (joint) > mid (not a joint: up 1 m, turned 90 deg about Z)
+    > child (joint, 1 m along its +Y): the child is at (-1, 1, 0) m, by hand (it was read at
+    (0, 1, 0) m: the mid node's transform was dropped, 80 cm off on a real rig)."""
+    a = np.radians(90) / 2
+    nodes = [{"name": "root", "children": [1]},
+             {"name": "mid", "translation": [0, 1, 0], "rotation": [0, 0, np.sin(a), np.cos(a)], "children": [2]},
+             {"name": "child", "translation": [0, 1, 0]}]
+    arrays = {"t": [[0.0], [1 / 30]], "r": [[0, 0, 0, 1], [0, 0, 0, 1]]}
+    p = build(tmp_path, "mid.gltf", nodes, [{"joints": [0, 2]}], [(0, "rotation", "t", "r", "LINEAR")], arrays)
+    c = read_gltf(p)
+    assert c.skeleton.names == ["root", "mid", "child"]
+    _, pos = fk(c.rotations, c.positions, c.skeleton.parents)
+    assert np.allclose(pos[0, 2], [-100, 100, 0], atol=1e-4)
+
+
+def test_variations_keep_a_users_animation_of_the_same_name(tmp_path):
+    """`--variations`: the others are <name>_1, ... only where no animation of the file has that
+    name (a user's walk_1 was deleted)."""
+    clip = synthetic_clip(T=8)
+    src = tmp_path / "rig.glb"
+    write_gltf(clip, src, animation_name="walk")
+    write_gltf(clip, tmp_path / "two.glb", template=src, animation_name="walk_1")
+    base = read_gltf(tmp_path / "two.glb", animation="walk")
+    write_gltf(base, tmp_path / "out.glb", template=tmp_path / "two.glb", replace=True, variations=[base, base])
+    assert [a["name"] for a in _glb_json(tmp_path / "out.glb")["animations"]] == ["walk", "walk_1", "walk_2"]
+
+
+def test_an_unnamed_animation_keeps_no_name_and_required_compression_is_named(tmp_path):
+    nodes = [{"name": "root", "children": [1]}, {"name": "child", "translation": [0, 1, 0]}]
+    arrays = {"t": [[0.0], [1 / 30], [2 / 30]], "r": [[0, 0, 0, 1]] * 3}
+    p = build(tmp_path, "n.gltf", nodes, [{"joints": [0, 1]}], [(1, "rotation", "t", "r", "LINEAR")], arrays)
+    g = load_json(p)
+    g["animations"][0]["name"] = ""
+    save_json(p, g)
+    c = read_gltf(p)
+    c.keys[1] = False
+    write_gltf(c, tmp_path / "o.gltf", template=p, replace=True)
+    assert [a.get("name") for a in load_json(tmp_path / "o.gltf")["animations"]] == [""]
+    g["extensionsRequired"] = g["extensionsUsed"] = ["EXT_meshopt_compression"]
+    save_json(p, g)
+    with pytest.raises(InputError, match="requires EXT_meshopt_compression, which compresses buffer data"):
+        read_gltf(p)
+
+
+def test_root_motion_on_a_node_above_the_skeleton_is_reported(tmp_path):
+    nodes = [{"name": "Character", "children": [1]}, {"name": "root", "children": [2]}, {"name": "child", "translation": [0, 1, 0]}]
+    arrays = {"t": [[0.0], [1 / 30]], "tr": [[0, 0, 0], [0.5, 0, 0]], "r": [[0, 0, 0, 1]] * 2}
+    p = build(tmp_path, "rm.gltf", nodes, [{"joints": [1, 2]}],
+              [(0, "translation", "t", "tr", "LINEAR"), (1, "rotation", "t", "r", "LINEAR")], arrays)
+    with pytest.warns(UserWarning, match="node 'Character' above the skeleton is animated"):
+        read_gltf(p)
