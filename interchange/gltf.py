@@ -431,10 +431,7 @@ class _Rig:
     warnings: list
 
 
-def _rig(doc: _Doc, skin_index: int, moving=frozenset()) -> _Rig:
-    """The skeleton of a skin. ``moving``: nodes the animation moves; an unscaled one above
-    the root joint (root motion on a parent node, as Unity and Godot write it) becomes the
-    skeleton's root, with the nodes between."""
+def _rig(doc: _Doc, skin_index: int) -> _Rig:
     path = doc.path
     skin = _get(doc, "skins", skin_index, "a skin")
     joints = skin.get("joints")
@@ -482,16 +479,6 @@ def _rig(doc: _Doc, skin_index: int, moving=frozenset()) -> _Rig:
         jset.add(extra)
         joints = [extra] + list(joints)
         roots = [extra]
-    up = _ancestors(roots[0], parent)
-    top = max((k for k, a in enumerate(up) if a in moving), default=None)
-    if top is not None and all(np.allclose(_node_trs(nodes[a], f"node {a}", path)[2], 1.0, atol=1e-4)
-                               for a in up[:top + 1]):
-        chain = up[:top + 1][::-1]                 # the moving ancestor first, down to the root joint
-        joints = chain + list(joints)
-        jset.update(chain)
-        if extra is not None and extra in chain[:-1]:
-            extra = None
-        roots = [chain[0]]
     rank = {j: k for k, j in enumerate(joints)}
     children: dict[int, list[int]] = {j: [] for j in joints}
     for j in joints:
@@ -689,10 +676,7 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     anim = doc.gltf["animations"][ai]
     raw_name = anim.get("name") if isinstance(anim.get("name"), str) else None
     aname = raw_name or f"animation_{ai}"
-    moving = frozenset(ch.get("target", {}).get("node") for ch in (anim.get("channels") or [])
-                       if isinstance(ch, dict) and isinstance(ch.get("target"), dict)
-                       and ch["target"].get("path") in ("translation", "rotation"))
-    rig = _rig(doc, _pick_skin(doc, anim), moving)
+    rig = _rig(doc, _pick_skin(doc, anim))
     warn = list(rig.warnings)
     index = {n: k for k, n in enumerate(rig.nodes)}
     samplers = anim.get("samplers") or []
@@ -812,7 +796,7 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
                         units="centimeters", up_axis="Y", name=skin.get("name") or Path(path).stem)
     meta = dict(format="gltf", path=str(Path(path).resolve()), skin=rig.skin, joint_nodes=list(rig.nodes),
                 extra_root=rig.extra_root, animation=ai, animation_name=aname, time_offset=t0,
-                source_animation_name=raw_name, moving_nodes=sorted(int(n) for n in moving if isinstance(n, int)),
+                source_animation_name=raw_name,
                 root_frame=dict(rotation=rig.frame_q.tolist(), translation=(rig.frame_t * 100.0).tolist(),
                                 scale=sc / 100.0),
                 warnings=warn)
@@ -921,9 +905,8 @@ def _template_rig(doc: _Doc, clip: Clip) -> tuple[_Rig, list[int]]:
     order = [clip.meta["skin"]] if same and isinstance(clip.meta.get("skin"), int) and clip.meta["skin"] < len(skins) else []
     order += [i for i in range(len(skins)) if i not in order]
     best, missing = None, None
-    moving = frozenset(clip.meta.get("moving_nodes") or []) if same else frozenset()
     for si in order:
-        rig = _rig(doc, si, moving)
+        rig = _rig(doc, si)
         by_name = {n: k for k, n in enumerate(rig.names)}
         miss = [n for n in clip.skeleton.names if n not in by_name]
         if not miss:

@@ -643,20 +643,10 @@ def test_an_unnamed_animation_keeps_no_name_and_required_compression_is_named(tm
         read_gltf(p)
 
 
-def test_root_motion_on_a_node_above_the_skeleton(tmp_path):
-    """Root motion on a parent node of the root joint (Unity, Godot): that node becomes the
-    skeleton's root, so its motion is in-betweened and written back there (it was dropped:
-    the feet slid, 14 cm off). A scaled one cannot be a joint: reported instead."""
+def test_root_motion_on_a_node_above_the_skeleton_is_reported(tmp_path):
     nodes = [{"name": "Character", "children": [1]}, {"name": "root", "children": [2]}, {"name": "child", "translation": [0, 1, 0]}]
     arrays = {"t": [[0.0], [1 / 30]], "tr": [[0, 0, 0], [0.5, 0, 0]], "r": [[0, 0, 0, 1]] * 2}
-    chans = [(0, "translation", "t", "tr", "LINEAR"), (1, "rotation", "t", "r", "LINEAR")]
-    p = build(tmp_path, "rm.gltf", nodes, [{"joints": [1, 2]}], chans, arrays)
-    c = read_gltf(p)
-    assert c.skeleton.names == ["Character", "root", "child"]
-    assert np.allclose(c.positions[:, 0], [[0, 0, 0], [50, 0, 0]])
-    write_gltf(c, tmp_path / "o.gltf", template=p, replace=True)
-    assert_same_clip(c, read_gltf(tmp_path / "o.gltf"))
-    nodes[0]["scale"] = [0.01, 0.01, 0.01]
-    p = build(tmp_path, "rms.gltf", nodes, [{"joints": [1, 2]}], chans, arrays)
+    p = build(tmp_path, "rm.gltf", nodes, [{"joints": [1, 2]}],
+              [(0, "translation", "t", "tr", "LINEAR"), (1, "rotation", "t", "r", "LINEAR")], arrays)
     with pytest.warns(UserWarning, match="node 'Character' above the skeleton is animated"):
         read_gltf(p)
