@@ -69,6 +69,8 @@ def test_bench_writes_table_json_and_plot(bandai_dir, tmp_path, capsys):
     n_test = len(data.window_starts(220, 65, 40)) + len(data.window_starts(260, 65, 40))
     assert res["meta"]["windows"] == n_test and res["meta"]["split"] == "bandai"
     assert res["meta"]["skipped_short"] == 1 and res["meta"]["machine"]
+    assert res["meta"]["skipped_files"] == ["dataset-2/dataset-2_walk_youthful_009.bvh"]
+    assert "(dataset-2/dataset-2_walk_youthful_009.bvh)" in text          # named, not only counted
     for n in ("5", "15", "30", "45"):
         assert res["interp"]["l2p"][n] < res["zerov"]["l2p"][n]
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

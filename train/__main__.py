@@ -12,7 +12,14 @@ def main(argv=None) -> int:
         "export": "usdinbetween.train.export",
     }
     if not argv or argv[0] in ("-h", "--help") or argv[0] not in commands:
-        print("usage: python -m usdinbetween.train {bench,train,export} ...", file=sys.stderr)
+        out = sys.stdout if argv and argv[0] in ("-h", "--help") else sys.stderr
+        if argv and argv[0] not in ("-h", "--help"):
+            print(f"error: unknown command {argv[0]!r}", file=out)
+        print("usage: python -m usdinbetween.train {bench,train,export} ...\n"
+              "  bench   the LaFAN1 benchmark (L2Q / L2P / NPSS) of the baselines and a model on a split's test windows\n"
+              "  train   train the generator (a run directory resumes from its checkpoint)\n"
+              "  export  a checkpoint as the runtime's ONNX model\n"
+              "each command's own --help lists its options", file=out)
         return 0 if argv and argv[0] in ("-h", "--help") else 2
     import importlib
     from usdinbetween.interchange.errors import UsdInbetweenError

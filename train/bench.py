@@ -157,7 +157,8 @@ def run(data_dir, split, out, model=None, plot=None, cache=None, past=metrics.N_
                          "cannot z-score positions for L2P")
     msg = f"{split} test set{' (in place)' if in_place else ''}: {len(test)} windows of {test.window} frames from {test.n_files} files"
     if test.skipped:
-        msg += f"; {len(test.skipped)} clips shorter than {test.window + 1} frames skipped"
+        msg += (f"; {len(test.skipped)} clips shorter than {test.window + 1} frames skipped ("
+                + ", ".join(test.skipped[:5]) + (" ..." if len(test.skipped) > 5 else "") + ")")
     log(msg + f" (loaded in {time.perf_counter() - t0:.1f} s)")
     if past != metrics.N_PAST:
         log(f"context: the last {past} of the {metrics.N_PAST} past frames")
@@ -180,7 +181,7 @@ def run(data_dir, split, out, model=None, plot=None, cache=None, past=metrics.N_
         log("feet speed relative to the root, model / ground truth: " + " / ".join(f"{x:.2f}" for x in fs))
     results["meta"] = {
         "windows": len(test), "window": test.window, "stride": test.stride, "files": test.n_files,
-        "skipped_short": len(test.skipped), "data": str(data_dir), "split": split, "past": past,
+        "skipped_short": len(test.skipped), "skipped_files": list(test.skipped), "data": str(data_dir), "split": split, "past": past,
         "stats_split": stats_split, "stats_data": str(stats_data), "in_place": in_place,
         "lengths": list(metrics.LENGTHS), "model": str(model) if model else None,
         "machine": machine(), "feature_layout_version": data.FEATURE_LAYOUT_VERSION,

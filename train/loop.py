@@ -301,6 +301,10 @@ class Trainer:
         rot = np.asarray(windows.rot, np.float32)
         root = np.asarray(windows.root, np.float32)
         con = np.asarray(windows.contacts, np.float32)
+        skipped = list(getattr(windows, "skipped", []) or [])
+        if skipped and self.rank == 0:
+            self.log(f"{len(skipped)} clips shorter than {rot.shape[1] if rot.ndim > 1 else 'one'}-frame windows "
+                     f"skipped: {', '.join(skipped[:5])}{' ...' if len(skipped) > 5 else ''}")
         if len(rot) == 0:
             raise InputError(f"{self.cfg.data}: no training windows")
         self.np_data = (rot, root, con)
