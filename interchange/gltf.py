@@ -596,7 +596,7 @@ def _infer_fps(times: np.ndarray) -> tuple[float, str | None]:
             if _on_grid(x):
                 found.append((float(np.abs(x - np.rint(x)).max()) / r, (0, bi, ri), _nice(r)))
             n = np.rint(x)
-            fit = float(np.dot(n, base) / np.dot(base, base)) if np.any(base > 0) else r
+            fit = float(np.dot(n, base) / np.dot(base, base))     # base has a positive time: rel does
             if abs(fit / r - 1) < 0.005 and abs(fit - r) > 1e-6 * r and _on_grid(base * fit):
                 xf = base * fit
                 found.append((float(np.abs(xf - np.rint(xf)).max()) / fit, (1, bi, ri), float(round(fit, 6))))
@@ -684,11 +684,12 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
 
     chans = []
     above = set(_ancestors(rig.nodes[0], _parents_of(doc)))
+    moved = []                              # nodes above the skeleton that this animation moves
     for ci, ch in enumerate(anim.get("channels") or []):
         tgt = ch.get("target") or {}
         node, prop = tgt.get("node"), tgt.get("path")
-        if node in above and prop in ("translation", "rotation") and f"above:{node}" not in warn:
-            warn.append(f"above:{node}")
+        if node in above and prop in ("translation", "rotation") and node not in moved:
+            moved.append(node)
         if node not in index or prop not in ("translation", "rotation", "scale"):
             continue
         si = ch.get("sampler")
@@ -783,8 +784,6 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     rot[:, 0] = quat.mul(rig.frame_q, rot[:, 0])
     rot = quat.unroll(rot, axis=0)
 
-    moved = [int(w[6:]) for w in warn if w.startswith("above:")]
-    warn = [w for w in warn if not w.startswith("above:")]
     if moved:
         nm = _node_names(doc, moved)
         warn.append(f"node {nm[0]!r} above the skeleton is animated (root motion on a parent node); only its node "

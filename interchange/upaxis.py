@@ -69,9 +69,9 @@ def turn_clip(clip, q):
 def bone_frame_rotation(offsets, ref_offsets, tol: float = 0.02, allow_identity: bool = False):
     """``(R, s)`` (R as w, x, y, z) with ``offsets`` = s R ``ref_offsets`` for every bone (least
     squares, Kabsch), when that fits within ``tol`` of the bones' lengths and R is not the
-    identity (unless ``allow_identity``); else None. A skeleton whose bones are all turned by one rotation is the
-    reference skeleton exported from a tool with other axes (LaFAN1 through Blender's BVH
-    export: offsets, rotations and root in Z-up world)."""
+    identity (unless ``allow_identity``); else None. A skeleton whose bones are all turned by
+    one rotation is the reference skeleton exported from a tool with other axes (LaFAN1
+    through Blender's BVH export: offsets, rotations and root in Z-up world)."""
     o = np.asarray(offsets, dtype=np.float64)[1:]
     r = np.asarray(ref_offsets, dtype=np.float64)[1:]
     if o.shape != r.shape or not len(o):

@@ -685,20 +685,21 @@ def _author_animation(stage, layer, anim_path, tokens, rot, pos, keys_tc, start,
     t_attr = anim.CreateTranslationsAttr()
     r_attr = anim.CreateRotationsAttr()
     s_attr = anim.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((len(tokens), 3), dtype=np.float16)))
-    if scales is not None:
-        for f in range(scales.shape[0]):
-            s_attr.Set(Vt.Vec3hArray.FromNumpy(np.ascontiguousarray(scales[f], dtype=np.float16)), start + f * step)
     anim.GetPrim().SetCustomDataByKey(KEYS_CUSTOM_DATA, Vt.DoubleArray([float(k) for k in keys_tc]))
     et = stage.GetEditTarget()
     t_spec, r_spec = et.MapToSpecPath(t_attr.GetPath()), et.MapToSpecPath(r_attr.GetPath())
     q = quat.normalize(rot)
     qx = np.ascontiguousarray(np.concatenate([q[..., 1:], q[..., :1]], axis=-1), dtype=np.float32)
     px = np.ascontiguousarray(pos, dtype=np.float32)
+    sx = None if scales is None else np.ascontiguousarray(scales, dtype=np.float16)
+    s_spec = et.MapToSpecPath(s_attr.GetPath())
     with Sdf.ChangeBlock():
         for f in range(q.shape[0]):
             tc = start + f * step
             layer.SetTimeSample(t_spec, tc, Vt.Vec3fArray.FromNumpy(px[f]))
             layer.SetTimeSample(r_spec, tc, Vt.QuatfArray.FromNumpy(qx[f]))
+            if sx is not None:
+                layer.SetTimeSample(s_spec, tc, Vt.Vec3hArray.FromNumpy(sx[f]))
     return anim
 
 
