@@ -154,6 +154,13 @@ def lockable(gpos, speed_cm: float = LOCK_SPEED_CM, height_cm: float = LOCK_HEIG
     return _slow(gpos, speed_cm) * _low(gpos, height_cm)
 
 
+def lock_contacts(predicted, gpos) -> np.ndarray:
+    """(T, 4) contacts the lock holds in a window of global positions ``gpos``: the model's
+    ``predicted`` ones where the foot may be held (:func:`lockable`), and the feet that are
+    low and nearly still whatever the model says (:func:`planted`)."""
+    return np.maximum(np.asarray(predicted, dtype=np.float64) * lockable(gpos), planted(gpos))
+
+
 def foot_sliding(gpos, contacts, threshold: float = THRESHOLD, frames=None) -> float:
     """Mean horizontal (XZ) displacement in cm, from the previous frame, of the contact
     joints [LeftFoot, LeftToe, RightFoot, RightToe] over the frames where each is in

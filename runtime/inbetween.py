@@ -372,13 +372,14 @@ class Inbetweener:
             w_gpos = global_positions(w_rot, w_pos, parents)
             w_con = contacts_from_positions(w_gpos)
             w_con[:c][predicted[near]] = cc[predicted[near]]
-            planted = footik.planted(w_gpos)[gen]
-            w_con[gen] = np.maximum(g_con, planted)
+            w_con[gen] = np.maximum(g_con, footik.planted(w_gpos)[gen])
             if foot_ik:
                 # the lock holds the model's contacts only on feet low and slow enough to hold
-                # (footik.lockable: not a foot it calls planted in the air or on its way)
+                # (footik.lock_contacts: not a foot it calls planted in the air or on its way)
+                predicted_full = np.zeros_like(w_con)
+                predicted_full[gen] = g_con
                 lock_con = w_con.copy()
-                lock_con[gen] = np.maximum(g_con * footik.lockable(w_gpos)[gen], planted)
+                lock_con[gen] = footik.lock_contacts(predicted_full, w_gpos)[gen]
                 editable = np.zeros(len(w_rot), dtype=bool)
                 editable[gen] = True
                 sub = Clip(clip.skeleton, w_rot, w_pos, fps=st.fps, keys=~editable, name=clip.name, source=clip.source)

@@ -150,3 +150,21 @@ def test_a_hold_the_motion_left_far_behind_is_let_go_gradually():
         assert np.abs(np.diff(corr)).max() <= footik.LOCK_SLEW_CM + 1e-9
         if key is not None:
             assert np.all(corr <= footik.LOCK_RATE_CM * np.abs(np.arange(T) - key) + 1e-9)
+
+
+def test_the_lock_holds_predicted_contacts_where_lockable_and_planted_feet_always():
+    """footik.lock_contacts, by hand: a predicted contact on a hanging foot is dropped, one on a
+    foot on the floor kept, and a still, low foot the model did not predict is held anyway."""
+    T = 6
+    g = np.zeros((T, 22, 3))
+    lf, lt, rf, rt = footik.CONTACT_JOINTS
+    g[:, lf, 1] = np.r_[np.full(T - 1, 30.0), 0.0]      # hanging (its lowest frame is the last)
+    g[:, lt, 0] = np.arange(T) * 1.5                     # on the floor, sliding 1.5 cm/frame: lockable, not planted
+    g[:, rt, 0] = np.arange(T) * 4.0                     # travelling: neither
+    predicted = np.zeros((T, 4))
+    predicted[:, [0, 1, 3]] = 1.0                        # right foot (2): not predicted, but still and low
+    c = footik.lock_contacts(predicted, g)
+    np.testing.assert_allclose(c[:-1, 0], 0.0)
+    np.testing.assert_allclose(c[:, 1], 1.0)
+    np.testing.assert_allclose(c[:, 2], 1.0)
+    np.testing.assert_allclose(c[:, 3], 0.0)
