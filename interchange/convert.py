@@ -37,6 +37,13 @@ def to_rig(clip: Clip, rig: str | None, fps: float | None = None) -> tuple[Clip,
     return rm.to_lafan1(clip), rm
 
 
+def _joint_steps(clip: Clip) -> np.ndarray:
+    """(T-1,) the largest joint rotation change from each frame to the next (radians)."""
+    from . import quat
+    r = clip.rotations
+    return quat.angle(r[1:], r[:-1]).max(axis=-1)
+
+
 def leading_rest_frame(clip: Clip, min_jump_deg: float = 10.0, factor: float = 4.0, near_rest_deg: float = 3.0) -> bool:
     """True when frame 0 is a reference pose prepended to the capture (the cgspeed CMU
     release starts every file with a T-pose; many DCC exports put the bind pose at frame 0):
@@ -48,10 +55,32 @@ def leading_rest_frame(clip: Clip, min_jump_deg: float = 10.0, factor: float = 4
         return False
     from . import quat
     r = clip.rotations
-    step = quat.angle(r[1:], r[:-1]).max(axis=-1)                 # (T-1,) largest joint change per frame
+    step = _joint_steps(clip)
     if step[0] < max(np.radians(min_jump_deg), factor * float(np.median(step[1:]))):
         return False
     return float(np.degrees(quat.angle(r[0], clip.skeleton.rest_rotations).mean())) < near_rest_deg
+
+
+def leading_reference_frames(clip: Clip, min_step_deg: float = 5.0, factor: float = 3.0, ahead: int = 10,
+                             max_seconds: float = 0.25) -> int:
+    """How many leading frames are not capture: 0, or the reference pose of frame 0
+    (:func:`leading_rest_frame`) and the blend out of it that follows. The cgspeed CMU
+    files ease from the T-pose into the first captured frame over four more frames at
+    120 fps (up to 26 deg per frame and 30 m/s at the hands, against 1-5 deg in the
+    capture); at 30 fps that blend survives as a first frame 55-75 cm off. A frame after
+    the reference is part of the blend while its change to the next frame exceeds both
+    ``min_step_deg`` and ``factor`` times the median change over the ``ahead`` frames
+    after it; at most ``max_seconds`` of frames are dropped."""
+    if not leading_rest_frame(clip):
+        return 0
+    step = _joint_steps(clip)
+    n, limit = 1, max(1, int(np.ceil(max_seconds * clip.fps)))
+    while n < min(limit, len(step) - ahead):
+        after = float(np.median(step[n + 1:n + 1 + ahead]))
+        if step[n] <= max(np.radians(min_step_deg), factor * after):
+            break
+        n += 1
+    return n
 
 
 @dataclass
@@ -59,12 +88,13 @@ class DatasetSummary:
     files: int = 0
     frames: int = 0
     skipped: list[tuple[str, str]] = field(default_factory=list)
-    dropped_first: int = 0        # files whose leading reference-pose frame was dropped
+    dropped_first: int = 0        # files whose leading reference-pose frame (and the blend out of it) was dropped
 
     def text(self) -> str:
         s = f"converted {self.files} files, {self.frames} frames"
         if self.dropped_first:
-            s += f" ({self.dropped_first} files started with a reference pose (T-pose) frame, dropped)"
+            s += (f" ({self.dropped_first} files started with a reference pose (T-pose) frame, dropped with the"
+                  " blend out of it)")
         if self.skipped:
             s += f"; skipped {len(self.skipped)}:\n" + "\n".join(f"  {p}: {why}" for p, why in self.skipped)
         return s
@@ -94,9 +124,10 @@ def _convert_one(args):
             clip = read_bvh(where)
         else:
             clip = read_bvh(f"{where}:{rel}", text=texts)
-        dropped = not keep_first and leading_rest_frame(clip)
+        n = 0 if keep_first else leading_reference_frames(clip)
+        dropped = n > 0
         if dropped:
-            clip = clip.copy(rotations=clip.rotations[1:], positions=clip.positions[1:], keys=clip.keys[1:])
+            clip = clip.copy(rotations=clip.rotations[n:], positions=clip.positions[n:], keys=clip.keys[n:])
         out, _ = to_rig(clip, rig)
         dst = Path(out_dir) / Path(rel).with_suffix(".bvh")
         if kind == "file" and dst.exists() and dst.resolve() == Path(where).resolve():
@@ -133,7 +164,8 @@ def convert_dataset(src, out_dir, rig: str | None = "lafan1", workers: int | Non
                     keep_first: bool = False) -> DatasetSummary:
     """Convert every BVH under ``src`` (a folder, or .tar.xz archives in it) and write
     ``out_dir/<same relative path>.bvh``, in parallel over the cores. A leading
-    reference-pose frame (:func:`leading_rest_frame`) is dropped unless ``keep_first``."""
+    reference-pose frame and the blend out of it (:func:`leading_reference_frames`) are
+    dropped unless ``keep_first``."""
     src, out_dir = Path(src), Path(out_dir)
     if not src.exists():
         raise UsdInbetweenError(f"{src}: no such file or folder")

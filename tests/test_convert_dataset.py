@@ -4,7 +4,8 @@ import numpy as np
 
 from usdinbetween.interchange import quat
 from usdinbetween.interchange.bvh import read_bvh, write_bvh
-from usdinbetween.interchange.convert import leading_rest_frame
+from usdinbetween.interchange.convert import leading_reference_frames, leading_rest_frame
+from usdinbetween.interchange.resample import resample
 from usdinbetween.runtime.cli import main
 
 
@@ -23,6 +24,28 @@ def test_a_prepended_rest_pose_frame_is_detected():
     # a clip that really starts at the rest pose and moves slowly keeps its first frame
     slow = np.stack([quat.slerp(rest[0], c.rotations[20], t) for t in np.linspace(0, 0.3, 40)])
     assert not leading_rest_frame(c.copy(rotations=slow))
+
+
+def test_the_blend_out_of_the_reference_pose_is_dropped_too():
+    """The cgspeed CMU files ease from the T-pose into the capture over four frames at 120
+    fps (largest joint change 25, 26, 23, 16, 6 deg, then 1-3 deg of capture; measured on
+    02_01, 07_01, 09_01); only the T-pose was dropped, and the blend left a first frame
+    55-75 cm off in 78 of the 142 converted files."""
+    c = resample(_walk(), 120.0)
+    rest = c.skeleton.rest_rotations
+    blend = np.cumsum([25, 26, 23, 16, 6.3]) / 96.3             # the measured profile, as fractions of the way
+    frames = [rest] + [quat.slerp(rest, c.rotations[0], t) for t in blend[:-1]]
+    n_lead = len(frames)
+    r = np.concatenate([np.stack(frames), c.rotations])
+    p = np.concatenate([np.repeat(c.positions[:1], n_lead, axis=0), c.positions])
+    k = np.concatenate([np.ones(n_lead, bool), c.keys])
+    lead = c.copy(rotations=r, positions=p, keys=k)
+    assert leading_reference_frames(lead) == n_lead             # the T-pose and its blend: capture from frame 5
+    # a reference pose followed directly by capture loses only the reference frame
+    direct = c.copy(rotations=np.concatenate([rest[None], c.rotations]), positions=np.concatenate([c.positions[:1], c.positions]),
+                    keys=np.concatenate([[True], c.keys]))
+    assert leading_reference_frames(direct) == 1
+    assert leading_reference_frames(c) == 0                     # capture from frame 0
 
 
 def test_dataset_conversion_drops_the_tpose_and_never_writes_into_its_input(tmp_path, capsys):
