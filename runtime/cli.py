@@ -116,6 +116,13 @@ def _back(filled, rm, original):
                     t = (np.arange(a + 1, b) - a) / (b - a)
                     out.rotations[a + 1:b][:, extra] = quat.slerp(original.rotations[a, extra][None], original.rotations[b, extra][None],
                                                                   t[:, None])
+        hips = rm.mapping["Hips"]
+        if par[hips] >= 0:  # a root-motion bone above the hips travels with the character, not in jumps at the keys
+            from usdinbetween.interchange.rootmotion import follow_between_keys
+            q = rm.up_rotation(original)
+            up = np.array([0.0, 1.0, 0.0]) if q is None else quat.inv_rotate(q, np.array([0.0, 1.0, 0.0]))
+            out.rotations, out.positions = follow_between_keys(out.rotations, out.positions, original.rotations,
+                                                               original.positions, original.keys, par, hips, up)
     k = original.keys
     out.rotations[k] = original.rotations[k]
     out.positions[k] = original.positions[k]
