@@ -260,6 +260,28 @@ class RigMap:
                 j = src.parents[j]
         return out
 
+    def limb_segments(self) -> set[int]:
+        """Unmapped rig joints inside a limb bone, between two mapped joints (Rigify's
+        ``DEF-thigh.L.001``, Daz's ``lThighTwist``, a metatarsal): a limb bone is rigid, so
+        they keep their reference rotation relative to the joint above them. A share of the
+        next joint's rotation, as the spine's extra joints take, bent the thigh in its middle
+        and moved the knee: the foot 14-20 cm off and the fill refused."""
+        out, src, m = set(), self.source, self.mapping
+        for side in ("Left", "Right"):
+            for upper, lower in (("Shoulder", "Arm"), ("Arm", "ForeArm"), ("ForeArm", "Hand"),
+                                 ("UpLeg", "Leg"), ("Leg", "Foot"), ("Foot", "Toe")):
+                a, j = m.get(side + upper), m.get(side + lower)
+                if a is None or j is None:
+                    continue
+                j = src.parents[j]
+                inside = []
+                while j >= 0 and j != a:
+                    inside.append(int(j))
+                    j = src.parents[j]
+                if j == a:
+                    out.update(inside)
+        return out
+
     def lafan1_parent(self, name: str) -> str | None:
         """The nearest LaFAN1 ancestor of ``name`` that the map drives."""
         tgt = self.target
@@ -442,7 +464,7 @@ class RigMap:
         Gt, Pt = fk(clip.rotations, clip.positions, self.target.parents)
         deltas = {sj: quat.mul_inv(Gt[:, self.target.index(n)], self.target_ref[self.target.index(n)])
                   for n, sj in self.mapping.items() if sj is not None}
-        G = _transfer(deltas, self.source_ref, src.parents, src.rest_rotations, T, self.hip_helpers())
+        G = _transfer(deltas, self.source_ref, src.parents, src.rest_rotations, T, self.hip_helpers() | self.limb_segments())
         local = quat.unroll(local_from_global_rotations(G, src.parents))
         pos = np.repeat(src.offsets[None], T, axis=0)
         if like is not None and like.skeleton.same_topology(src):
