@@ -374,3 +374,24 @@ def test_bvh_keeps_a_rig_whose_joints_are_not_in_depth_first_order(tmp_path):
     assert back.skeleton.names != sk.names                     # reordered depth first
     idx = [sk.names.index(n) for n in back.skeleton.names]
     assert np.abs(clip_fk(rm_clip)[1][:, idx] - clip_fk(back)[1]).max() < 1e-3
+
+
+def test_mixamo_bvh_head_top_joint_is_not_the_head(tmp_path):
+    """Mixamo's BVH export writes HeadTop_End as a JOINT with its own End Site; it was taken
+    for the head (the fill 35 cm off, found by QA). The same rig as glTF has no End Sites and
+    mapped right."""
+    from usdinbetween.interchange.bvh import read_bvh
+    from usdinbetween.interchange.skeleton import Skeleton
+    sk, _ = rigs.preset_rig("mixamo", np.random.default_rng(4))
+    head = next(i for i, n in enumerate(sk.names) if n.endswith("Head"))
+    g, _ = fk(sk.rest_rotations, sk.offsets, sk.parents)
+    up = quat.inv_rotate(g[head], np.array([0.0, 18.5, 0.0]))      # 18.5 cm above the head, in its own axes
+    names = list(sk.names) + ["mixamorig:HeadTop_End"]
+    parents = np.concatenate([sk.parents, [head]])
+    offsets = np.concatenate([sk.offsets, [up]])
+    rest = np.concatenate([sk.rest_rotations, quat.identity((1,))])
+    top = Skeleton(names=names, parents=parents, offsets=offsets, rest_rotations=rest, name="mixamo",
+                   end_sites={len(names) - 1: [np.array([0.0, 1.0, 0.0])]})
+    st = match_structure(top)
+    assert top.names[st.mapping["Head"]] == sk.names[head]
+    assert RigMap.build(top).mapping["Head"] == head

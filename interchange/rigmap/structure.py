@@ -309,9 +309,11 @@ def _parse_head(rig: _Rig, start, leg, up):
             break  # a face root / jaw / eye turning forward: the neck chain ends here
         K.append(c)
     last = K[-1]
-    if len(K) >= 2 and not rig.children[last] and last not in rig.end:
+    if len(K) >= 2 and not rig.children[last]:
         seg = np.linalg.norm(rig.P[last] - rig.P[K[-2]])
-        if _MARKER.search(rig.names[last]) or seg > 0.18 * leg:  # a head-top marker (LaFAN1's neck is 0.14 leg)
+        # a head-top marker: by its name (Mixamo's HeadTop_End is a JOINT with an End Site
+        # of its own in BVH), or a leaf with no End Site too far above (LaFAN1's neck is 0.14 leg)
+        if _MARKER.search(rig.names[last]) or (last not in rig.end and seg > 0.18 * leg):
             K = K[:-1]
     head = JointMatch(K[-1], 0.95, "top of the neck chain from the chest (its first fork or leaf)")
     neck = (JointMatch(K[0], 0.9, f"first joint above the chest ({len(K) - 1} neck joint(s))") if len(K) >= 2
