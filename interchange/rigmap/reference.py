@@ -72,10 +72,36 @@ def body_frame(gpos: np.ndarray, hips: int, head: int, left_hip: int, right_hip:
     return quat.inv(body)
 
 
-def bone_directions(offsets: np.ndarray, parents, local_rot: np.ndarray, mapping: dict, end_sites: dict) -> dict[int, np.ndarray]:
+def _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forward=None) -> np.ndarray:
+    """The bone direction, in its own axes, of a joint that ends a chain of the map (hand,
+    head, toe): its End Site; else its one child joint (Mixamo's ToeBase > Toe_End, Head >
+    HeadTop_End); else, where the bone into it runs along one of its parent's axes (the
+    convention of engine and DCC rigs: UE and Maya X, Blender Y along the bone), the same
+    axis of its own; else (world-aligned or arbitrary joint axes) a toe lies flat along
+    ``forward`` (world) in the standing pose and a hand or head carries on its incoming
+    bone. The incoming bone used to be read in the parent's axes as if they were the
+    joint's own: on a rig with its own joint axes a hand came out 138 deg off."""
+    ends = [e for e in end_sites.get(j, []) if np.linalg.norm(e) > 1e-6]
+    if ends:
+        return np.asarray(ends[0], float)
+    kids = [c for c in range(len(parents)) if parents[c] == j]
+    if len(kids) == 1 and np.linalg.norm(offsets[kids[0]]) > 1e-6:
+        return np.asarray(offsets[kids[0]], float)
+    off = np.asarray(offsets[j], float)
+    n = np.linalg.norm(off)
+    if n > 1e-9 and np.abs(off).max() / n > np.cos(np.radians(5.0)):
+        return off
+    if lafan.endswith("Toe") and forward is not None:
+        return quat.inv_rotate(grot[j], np.asarray(forward, float))
+    return quat.inv_rotate(local_rot[j], off)
+
+
+def bone_directions(offsets: np.ndarray, parents, local_rot: np.ndarray, mapping: dict, end_sites: dict,
+                    forward=None) -> dict[int, np.ndarray]:
     """For each mapped source joint, the direction (in its own local frame) of the bone
-    to the source joint mapped to its chain child, or of its End Site / own offset for
-    a leaf. Independent of the pose for direct children."""
+    to the source joint mapped to its chain child; for a leaf of the map
+    :func:`_leaf_direction` (``forward``: the body's forward in the world, for toes).
+    Independent of the pose for direct children."""
     grot, gpos = fk(local_rot, offsets, parents)
     out = {}
     inv_map = {v: k for k, v in mapping.items() if v is not None}
@@ -88,8 +114,7 @@ def bone_directions(offsets: np.ndarray, parents, local_rot: np.ndarray, mapping
         if child is not None:
             v = quat.inv_rotate(grot[j], gpos[mapping[child]] - gpos[j])
         else:
-            ends = [e for e in end_sites.get(j, []) if np.linalg.norm(e) > 1e-6]
-            v = np.asarray(ends[0]) if ends else np.asarray(offsets[j], float)
+            v = _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forward)
         n = np.linalg.norm(v)
         if n > 1e-9:
             out[j] = v / n
@@ -104,7 +129,7 @@ def reference_globals(offsets, parents, local_rot, mapping: dict, end_sites=None
     local_rot = quat.normalize(np.asarray(local_rot, float))
     grot, gpos = fk(local_rot, offsets, parents)
     w = body_frame(gpos, mapping["Hips"], mapping["Head"], mapping["LeftUpLeg"], mapping["RightUpLeg"])
-    dirs = bone_directions(offsets, parents, local_rot, mapping, end_sites)
+    dirs = bone_directions(offsets, parents, local_rot, mapping, end_sites, forward=quat.inv_rotate(w, np.array(FWD)))
     inv_map = {v: k for k, v in mapping.items() if v is not None}
     out = np.empty_like(grot)
     for j in range(len(parents)):
