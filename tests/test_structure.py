@@ -395,3 +395,23 @@ def test_mixamo_bvh_head_top_joint_is_not_the_head(tmp_path):
     st = match_structure(top)
     assert top.names[st.mapping["Head"]] == sk.names[head]
     assert RigMap.build(top).mapping["Head"] == head
+
+
+def test_a_face_root_named_so_ends_the_neck_chain():
+    """Character Creator's CC_Base_FacialBone placed 5 cm up and 5 cm forward of the head
+    (45 deg off the neck: the sharp-turn rule lets it through) was taken for the head, so
+    the head was calibrated toward the jaw (found by QA). A face rig's root by its name ends
+    the chain."""
+    sk, expected = rigs.character_creator_rig(np.random.default_rng(5))
+    g, p = fk(sk.rest_rotations, sk.offsets, sk.parents)
+    head, face = sk.index("CC_Base_Head"), sk.index("CC_Base_FacialBone")
+    p = p.copy()
+    p[face] = p[head] + np.array([0.0, 5.0, 5.0])
+    offsets = sk.offsets.copy()
+    for j in range(len(sk)):
+        if j == face or sk.parents[j] == face:
+            offsets[j] = quat.inv_rotate(g[sk.parents[j]], p[j] - p[sk.parents[j]])
+    moved = sk.copy(offsets=offsets)
+    st = match_structure(moved)
+    assert moved.names[st.mapping["Head"]] == "CC_Base_Head"
+    assert moved.names[st.mapping["Neck"]] == expected["Neck"]

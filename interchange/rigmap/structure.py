@@ -43,6 +43,7 @@ from . import names as nm
 SIDES = ("Left", "Right")
 _TWISTY = re.compile(r"twist|roll|share|helper|adj|corr|bend2|\.0\d\d$|_\d\d$", re.I)
 _MARKER = re.compile(r"(end|nub|top|tip|_end|site)$", re.I)
+_FACE = re.compile(r"facial|face|jaw|eye|teeth|tongue|brow|lip|cheek|nose", re.I)
 
 
 @dataclass
@@ -307,6 +308,8 @@ def _parse_head(rig: _Rig, start, leg, up):
         prev = rig.P[K[-1]] - rig.P[rig.parents[K[-1]]]
         if _angle_deg(rig.P[c] - rig.P[K[-1]], prev if np.linalg.norm(prev) > 1e-6 else up) > 60.0:
             break  # a face root / jaw / eye turning forward: the neck chain ends here
+        if _FACE.search(rig.names[c]):
+            break  # a face rig's root named so (CC's CC_Base_FacialBone), however it is placed
         K.append(c)
     last = K[-1]
     if len(K) >= 2 and not rig.children[last]:
