@@ -46,7 +46,8 @@ def parse_keys(spec: str, n_frames: int, where: str):
         if spec.isdigit():
             stride = int(spec)
             if stride < 1:
-                raise ValueError
+                raise InputError(f"{where}: --keys {spec}: a stride is at least 1 (a lone number is a stride: --keys 30 "
+                                 f"keys every 30th frame; keys at frames are a list: --keys 0,40)")
             keys[::stride] = True
             keys[-1] = True
             return keys
@@ -163,9 +164,10 @@ def cmd_fill(a) -> int:
     if a.keys:
         clip.keys = parse_keys(a.keys, clip.num_frames, a.file)
     gaps = gaps_of(clip.keys)
-    if not gaps:
+    if not gaps and clip.keys.all():
         print(f"{a.file}: every frame is a key; nothing to fill" + (" (BVH: choose keys with --keys)" if a.file.lower().endswith(".bvh") else ""))
         return 0
+    # keys with no frame between them still leave the frames outside them: held, and said so
     lafan, rm = _to_lafan(clip, a.rig_map, a.file)
     ib = Inbetweener(a.model)
     variations = max(int(a.variations or 1), 1)
@@ -196,6 +198,8 @@ def cmd_fill(a) -> int:
     print(f"  {'gap':>11} {'frames':>6} {'context':>7} {'junction cm':>11} {'(unblended)':>11} {'typical cm/frame':>16}")
     for g in rep.gaps:
         print(f"  {g.start:>5}-{g.key - 1:<5} {g.frames:>6} {g.context:>7} {g.junction_pos_cm:>11.2f} {g.junction_pos_cm_unblended:>11.2f} {g.typical_pos_cm:>16.2f}")
+    for line in rep.extra_lines():
+        print(line)
     print(f"  gaps filled: {len(rep.gaps)}, frames generated: {generated * variations}, time: {time.time() - t0:.2f} s")
     return 0
 
@@ -403,8 +407,19 @@ def _model_options(p):
     p.add_argument("--no-foot-ik", action="store_true", help="do not lock feet during predicted contacts")
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad options are one line, like every other bad input (argparse prints its whole usage
+    first), exit status 2."""
+
+    def error(self, message):
+        hint = ""
+        if "expected one argument" in message and any(a.startswith("-") and a[1:2].isdigit() for a in sys.argv[1:]):
+            hint = " (a value starting with '-' goes after '=': --keys=-1,5)"
+        self.exit(2, f"{self.prog}: error: {message}{hint}; see {self.prog} --help\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="usdinbetween", description="Learned motion in-betweening for UsdSkel, glTF and BVH.")
+    p = _Parser(prog="usdinbetween", description="Learned motion in-betweening for UsdSkel, glTF and BVH.")
     sub = p.add_subparsers(dest="command")
     f = sub.add_parser("fill", help="fill every gap between keys (the default command: usdinbetween FILE)")
     f.add_argument("file")

@@ -134,7 +134,7 @@ def test_parse_keys_strides_and_lists_by_hand():
     assert f("11") == [0, 11] and f("20") == [0, 11]
     assert f(" 0-2,5,9-11 ") == [0, 1, 2, 5, 9, 10, 11]
     assert f("0,11") == [0, 11] and f("3-3") == [3]
-    for spec, words in (("0", "neither a stride"), ("-1", "neither"), ("x", "neither"), ("0-9,", "neither"),
+    for spec, words in (("0", "a stride is at least 1"), ("-1", "neither"), ("x", "neither"), ("0-9,", "neither"),
                         ("5-2", "out of order"), ("0-12", "outside the clip's 12 frames"),
                         ("0,12", "outside"), ("0-4,4", "repeats"), ("0-4,2-6", "repeats"), ("6,3", "comes before")):
         with pytest.raises(InputError) as e:
