@@ -18,3 +18,7 @@ class RigMapError(UsdInbetweenError):
 
 class ModelError(UsdInbetweenError):
     """A model file is missing, corrupt, or does not follow the model contract."""
+
+
+class AmbiguousInputError(InputError):
+    """A file holds several candidates (Skeletons) and the user has to say which one."""

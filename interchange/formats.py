@@ -180,7 +180,10 @@ def write_clip(clip: Clip, path, template=None, **opts) -> None:
     fam = family(p)
     ext = p.suffix.lower()
     if fam is None or ext not in WRITE_EXTENSIONS:
-        raise InputError(f"{path}: cannot write {ext or '(no extension)'!r}; expected one of {', '.join(WRITE_EXTENSIONS)}")
+        hint = (" (.usdz packages are read, not written: write .usda or .usdc, which can sublayer the package, and "
+                "package it with UsdUtils.CreateNewUsdzPackage)") if ext == ".usdz" else ""
+        raise InputError(f"{path}: cannot write {ext or '(no extension)'!r}; expected one of "
+                         f"{', '.join(WRITE_EXTENSIONS)}{hint}")
     src = clip.source if clip.source and Path(clip.source).exists() else None
     check_not_input(p, template, src)
     if template is not None and family(template) != fam:

@@ -74,7 +74,7 @@ import numpy as np
 
 from . import quat
 from .clip import Clip, clips_to_write
-from .errors import InputError
+from .errors import AmbiguousInputError, InputError
 from . import limits
 from .fileio import atomic_path, check_not_input, check_usd_layers
 from .skeleton import Skeleton
@@ -238,7 +238,7 @@ def _find_skeleton(stage, path: str, skeleton_path=None, animation=None):
         if len(users) == 1:
             return users[0]
     if len(skels) > 1:
-        raise InputError(f"{path}: {len(skels)} Skeleton prims ({listing}); choose one with --skeleton PATH, "
+        raise AmbiguousInputError(f"{path}: {len(skels)} Skeleton prims ({listing}); choose one with --skeleton PATH, "
                          "or name the animation of the one you mean (--animation /path/to/SkelAnimation)")
     return skels[0]
 
@@ -369,7 +369,7 @@ def _skeleton_info(stage, prim, path: str, time: float) -> _SkelInfo:
     world = np.asarray(UsdGeom.Xformable(prim).ComputeLocalToWorldTransform(Usd.TimeCode(time)), dtype=np.float64)
     if not np.allclose(world, np.eye(4), atol=1e-12):
         try:
-            wt, wq, ws = _decompose(world, f"{where} local-to-world transform")
+            wt, wq, ws = _decompose(world, f"Skeleton {prim.GetPath()} local-to-world transform")
             if np.allclose(ws, ws.mean(), rtol=1e-5) and np.allclose(world[:3, 3], 0, atol=1e-9):
                 fq, ft, fs = wq, wt * fs, fs * float(ws.mean())
             else:
@@ -587,7 +587,7 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
                 animation_path=str(anim_prim.GetPath()), metersPerUnit=info.meters_per_unit,
                 upAxis=info.up_axis, start_time_code=start, end_time_code=end, timeCodesPerSecond=tcps,
                 time_codes_per_frame=step,
-                joint_tokens=list(info.tokens), synthetic_root=info.synthetic_root,
+                joint_tokens=list(info.tokens), animation_tokens=list(anim_tokens), synthetic_root=info.synthetic_root,
                 cm_per_unit=info.meters_per_unit * 100.0,
                 root_frame=dict(rotation=info.frame_q.tolist(), translation=info.frame_t.tolist(),
                                 scale=info.frame_scale / (info.meters_per_unit * 100.0)),
@@ -675,10 +675,63 @@ def _to_file_space(clip: Clip, fq, ft, fs, synthetic: bool):
     return rot, pos
 
 
-def _author_animation(stage, layer, anim_path, tokens, rot, pos, keys_tc, start, scales=None, step: float = 1.0):
+def _variant_of(stage, prim_path):
+    """The selected variant (a UsdVariantSet) that the prim at ``prim_path`` gets its
+    strongest opinion from, or None: a file that keeps one animation per variant at one
+    path (``animation = {walk, run}``) gets the fill in the selected variant only."""
+    prim = stage.GetPrimAtPath(str(prim_path))
+    if not prim:
+        return None
+    for spec in prim.GetPrimStack():
+        p = spec.path
+        if p.ContainsPrimVariantSelection():
+            owner = p
+            while owner.ContainsPrimVariantSelection() and not owner.IsPrimVariantSelectionPath():
+                owner = owner.GetParentPath()
+            vset_name, selection = owner.GetVariantSelection()
+            owner_prim = stage.GetPrimAtPath(owner.StripAllVariantSelections())
+            if owner_prim and owner_prim.GetVariantSets().HasVariantSet(vset_name):
+                vs = owner_prim.GetVariantSets().GetVariantSet(vset_name)
+                if vs.GetVariantSelection() == selection:
+                    return vs
+            return None
+    return None
+
+
+def _authored_keys(stage, anim_path, tokens, keys_tc) -> dict:
+    """The source animation's own samples at the key time codes, ``{attribute name: {time
+    code: value}}``, where it has one there and animates exactly ``tokens``: written back as
+    they were (bit for bit: read, normalised and turned, a float32 quaternion came back one
+    unit in the last place off)."""
+    prim = stage.GetPrimAtPath(str(anim_path))
+    if not prim:
+        return {}
+    attr = prim.GetAttribute("joints")
+    if not attr or [str(t) for t in (attr.Get() or [])] != list(tokens):
+        return {}
+    out = {}
+    for name, type_name in (("translations", "float3[]"), ("rotations", "quatf[]"), ("scales", "half3[]")):
+        a = prim.GetAttribute(name)
+        if not a or str(a.GetTypeName()) != type_name:
+            continue
+        have = np.asarray(a.GetTimeSamples(), dtype=np.float64)
+        vals = {}
+        for tc in keys_tc:
+            i = int(np.argmin(np.abs(have - tc))) if have.size else -1
+            if i >= 0 and abs(have[i] - tc) < 1e-6:
+                v = a.Get(float(have[i]))
+                if v is not None and len(v) == len(tokens):
+                    vals[float(tc)] = v
+        out[name] = vals
+    return out
+
+
+def _author_animation(stage, layer, anim_path, tokens, rot, pos, keys_tc, start, scales=None, step: float = 1.0,
+                      raw=None):
     """Define a SkelAnimation at ``anim_path`` (in the stage's current edit target) with
     one sample per frame; rot (T, J, 4) w-first, pos (T, J, 3), file units; ``scales``
-    (T, J, 3) time-sampled when given, else a constant 1."""
+    (T, J, 3) time-sampled when given, else a constant 1. ``raw``: authored values to write
+    as they are at their time codes (:func:`_authored_keys`)."""
     _, Sdf, _, Usd, _, UsdSkel, Vt = _pxr()
     anim = UsdSkel.Animation.Define(stage, anim_path)
     anim.CreateJointsAttr(tokens)
@@ -700,6 +753,11 @@ def _author_animation(stage, layer, anim_path, tokens, rot, pos, keys_tc, start,
             layer.SetTimeSample(r_spec, tc, Vt.QuatfArray.FromNumpy(qx[f]))
             if sx is not None:
                 layer.SetTimeSample(s_spec, tc, Vt.Vec3hArray.FromNumpy(sx[f]))
+        for name, spec in (("translations", t_spec), ("rotations", r_spec), ("scales", s_spec)):
+            if name == "scales" and sx is None:
+                continue
+            for tc, v in (raw or {}).get(name, {}).items():
+                layer.SetTimeSample(spec, tc, v)
     return anim
 
 
@@ -770,10 +828,18 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
         fq, ft, fs = info.frame_q, info.frame_t, info.frame_scale
         synthetic = info.synthetic_root
         off = 1 if synthetic else 0
-        # Joints animated: the clip's joints, in the template Skeleton's own order.
+        # Joints animated: the clip's joints, in the template Skeleton's own order; over the
+        # animation the clip was read from, that animation's own joints in its own order (a
+        # joint it leaves out stays at rest, as UsdSkel has it)
         order = np.argsort(cidx)
         order = order[cidx[order] >= off]
         tokens = [info.tokens[cidx[j] - off] for j in order]
+        own = clip.meta.get("animation_tokens")
+        if replace_path and isinstance(own, list) and own != tokens:
+            by_token = dict(zip(tokens, order))
+            kept = [t for t in own if t in by_token]
+            if kept:
+                tokens, order = kept, np.array([by_token[t] for t in kept])
         skel_path = info.prim_path
         up = UsdGeom.GetStageUpAxis(tstage)
         mpu = UsdGeom.GetStageMetersPerUnit(tstage)
@@ -838,25 +904,44 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
             else:
                 if default_prim:
                     layer.defaultPrim = default_prim
-                skel_prim = stage.OverridePrim(skel_path)
-            binding = UsdSkel.BindingAPI.Apply(skel_prim)
+                skel_prim = stage.GetPrimAtPath(skel_path)
             new_path = Sdf.Path(skel_path).AppendChild(anim_name)
             anim_path = Sdf.Path(replace_path) if replace_path and not variations else new_path
-            binding.CreateAnimationSourceRel().SetTargets([anim_path])
+            # the binding is authored only where it changes: over the animation the stage
+            # already binds, an opinion here would outvote the file's own animation variants
+            # and cannot be authored on an instance proxy (a crowd's instanceable character)
+            bound = None
+            if template is not None and skel_prim:
+                src_ = UsdSkel.BindingAPI(skel_prim).GetInheritedAnimationSource()
+                bound = src_.GetPath() if src_ else None
+            if template is None or bound != anim_path:
+                if template is not None:
+                    if skel_prim and skel_prim.IsInstanceProxy():
+                        raise InputError(f"{template}: Skeleton {skel_path} is inside an instance, and binding the "
+                                         f"animation {anim_path} to it is an edit inside the instance: bind it on the "
+                                         "instance (skel:animationSource) or make the prim not instanceable")
+                    skel_prim = stage.OverridePrim(skel_path)
+                binding = UsdSkel.BindingAPI.Apply(skel_prim)
+                binding.CreateAnimationSourceRel().SetTargets([anim_path])
 
             def author(c: Clip, at=None):
                 rot, pos = _to_file_space(c, fq, ft, fs, synthetic)
                 keys_tc = start + step * np.nonzero(c.keys)[0]
                 sc = _key_scales(c)
-                _author_animation(stage, layer, at or anim_path, tokens, rot[:, order], pos[:, order], keys_tc, start,
-                                  None if sc is None else sc[:, order], step)
+                target = at or anim_path
+                raw = _authored_keys(stage, target, tokens, keys_tc) if replace_path and str(target) == replace_path else {}
+                _author_animation(stage, layer, target, tokens, rot[:, order], pos[:, order], keys_tc, start,
+                                  None if sc is None else sc[:, order], step, raw)
 
             if variations:
                 if replace_path:
                     # the source SkelAnimation holds the first variation (a variant could not
                     # override the template's own opinions: they are local, variants weaker)
                     author(clips[0], Sdf.Path(replace_path))
-                vset = skel_prim.GetVariantSets().AddVariantSet("clip")
+                vset_name, k_ = "clip", 1
+                while skel_prim.GetVariantSets().HasVariantSet(vset_name):   # the file's own set is left alone
+                    vset_name, k_ = f"clip_{k_}", k_ + 1
+                vset = skel_prim.GetVariantSets().AddVariantSet(vset_name)
                 vbase = Sdf.Path(replace_path).name if replace_path else base_name
                 names = [f"{vbase}_{k}" for k in range(len(clips))]
                 for name, c in zip(names, clips):
@@ -867,7 +952,12 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
                         binding.CreateAnimationSourceRel().SetTargets([anim_path])
                 vset.SetVariantSelection(names[0])
             else:
-                author(clips[0])
+                vctx = _variant_of(stage, replace_path) if replace_path else None
+                if vctx is not None:   # the animation lives in a variant: the fill goes into that variant only
+                    with vctx.GetVariantEditContext():
+                        author(clips[0])
+                else:
+                    author(clips[0])
             layer.Save()
         except Tf.ErrorException as e:
             raise InputError(f"{path}: cannot write USD: {_tf_message(e, {tmp: path})}") from None

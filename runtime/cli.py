@@ -72,8 +72,10 @@ def parse_keys(spec: str, n_frames: int, where: str):
 
 
 def _default_out(path, suffix=".inbetween"):
+    """``<stem>.inbetween.<ext>`` beside the input; a .usdz package (read-only here) gets a
+    .usda layer that sublayers it."""
     p = Path(path)
-    return p.with_name(p.stem + suffix + p.suffix)
+    return p.with_name(p.stem + suffix + (".usda" if p.suffix.lower() == ".usdz" else p.suffix))
 
 
 def _to_lafan(clip, rig_map, where):
@@ -336,7 +338,17 @@ def cmd_info(a) -> int:
     from usdinbetween.interchange import formats
     from usdinbetween.interchange.rigmap import RigMap
     from usdinbetween.interchange.skeleton import lafan1, lafan1_clip_mismatch
-    path, clip = _read_spec(a.file, getattr(a, "animation", None))
+    from usdinbetween.interchange.errors import AmbiguousInputError
+    try:
+        path, clip = _read_spec(a.file, getattr(a, "animation", None))
+    except AmbiguousInputError as e:   # a stage with several characters: list them all, then say how to pick
+        path = formats.split_animation(a.file)[0]
+        names, _ = formats.list_animations(path)
+        print(f"{path}: several characters; animations: {len(names)}")
+        for k, n in enumerate(names):
+            print(f"  {k:3d} {n}")
+        print(f"  {' '.join(str(e).split())[len(str(path)) + 2:]}")
+        return 0
     names, default = formats.list_animations(path)
     sk = clip.skeleton
     print(f"{path}: {clip.num_frames} frames at {clip.fps:g} fps, {len(sk)} joints ({sk.units}, {sk.up_axis} up)")

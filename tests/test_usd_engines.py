@@ -1,0 +1,181 @@
+"""UsdSkel as engines and real-time tools write it (found by QA on UE / Omniverse style
+stages): authored keys come back bit for bit, an animation's own joint list and order are
+kept, a file's animation variants and instanceable characters are left working, an existing
+`clip` variant set is not merged into, a .usdz input gets a .usda layer beside it, and
+`info` lists every character of a stage."""
+import shutil
+
+import numpy as np
+import pytest
+
+pxr = pytest.importorskip("pxr")
+from pxr import Sdf, Usd, UsdSkel, Vt  # noqa: E402
+
+from usdinbetween.runtime.cli import main  # noqa: E402
+
+SAMPLE = "samples/stage.usda"
+ANIM = "/Character/Skeleton/Anim"
+
+
+def _flat(tmp_path, name="in.usda"):
+    p = tmp_path / name
+    Usd.Stage.Open(SAMPLE).Export(str(p))
+    return p
+
+
+def _samples(path, attr):
+    st = Usd.Stage.Open(str(path))
+    a = st.GetPrimAtPath(ANIM).GetAttribute(attr)
+    return {t: np.asarray(a.Get(t)) for t in a.GetTimeSamples()}
+
+
+def test_keys_come_back_bit_for_bit_and_z_up_too(tmp_path):
+    for up in ("Y", "Z"):
+        src = _flat(tmp_path, f"in_{up}.usda")
+        if up == "Z":
+            st = Usd.Stage.Open(str(src))
+            st.SetMetadata("upAxis", "Z")
+            st.GetRootLayer().Save()
+        out = tmp_path / f"out_{up}.usda"
+        assert main([str(src), "-o", str(out)]) == 0
+        for attr in ("rotations", "translations"):
+            before, after = _samples(src, attr), _samples(out, attr)
+            assert len(after) == 221
+            for t, v in before.items():
+                assert np.array_equal(v, after[t]), (up, attr, t)     # the float32 bits the file had
+
+
+def test_an_animation_of_some_joints_in_its_own_order(tmp_path):
+    src = _flat(tmp_path)
+    st = Usd.Stage.Open(str(src))
+    anim = UsdSkel.Animation(st.GetPrimAtPath(ANIM))
+    tokens = list(anim.GetJointsAttr().Get())
+    left_out = [i for i, t in enumerate(tokens) if t.split("/")[-1] in ("spine_02", "ball_l")]
+    keep = [i for i in range(len(tokens)) if i not in left_out][::-1]
+    times = anim.GetRotationsAttr().GetTimeSamples()
+    rot = {t: np.asarray(anim.GetRotationsAttr().Get(t)) for t in times}
+    tr = {t: np.asarray(anim.GetTranslationsAttr().Get(t)) for t in anim.GetTranslationsAttr().GetTimeSamples()}
+    sc = anim.GetScalesAttr()
+    anim.GetJointsAttr().Set([tokens[i] for i in keep])
+    for t in times:
+        anim.GetRotationsAttr().Set(Vt.QuatfArray.FromNumpy(np.ascontiguousarray(rot[t][keep])), t)
+    for t in tr:
+        anim.GetTranslationsAttr().Set(Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(tr[t][keep])), t)
+    if sc.HasValue():
+        sc.Clear()
+    st.GetRootLayer().Save()
+    out = tmp_path / "out.usda"
+    assert main([str(src), "-o", str(out)]) == 0
+    ost = Usd.Stage.Open(str(out))
+    oa = UsdSkel.Animation(ost.GetPrimAtPath(ANIM))
+    assert list(oa.GetJointsAttr().Get()) == [tokens[i] for i in keep]      # its own joints, its own order
+    assert len(oa.GetRotationsAttr().Get(25)) == len(keep)
+
+
+def _variants(tmp_path):
+    """The sample with its animation in a variant set `animation` {walk, still} at one path."""
+    src = _flat(tmp_path)
+    st = Usd.Stage.Open(str(src))
+    layer = st.GetRootLayer()
+    skel = st.GetPrimAtPath("/Character/Skeleton")
+    spec = layer.GetPrimAtPath(ANIM)
+    vset = skel.GetVariantSets().AddVariantSet("animation")
+    for name in ("walk", "still"):
+        vset.AddVariant(name)
+        vpath = Sdf.Path("/Character/Skeleton").AppendVariantSelection("animation", name)
+        Sdf.CopySpec(layer, spec.path, layer, vpath.AppendChild("Anim"))
+    still = layer.GetPrimAtPath(Sdf.Path("/Character/Skeleton").AppendVariantSelection("animation", "still").AppendChild("Anim"))
+    for a in ("rotations", "translations"):   # one pose, not time-sampled
+        attr = still.attributes[a]
+        first = layer.QueryTimeSample(attr.path, layer.ListTimeSamplesForPath(attr.path)[0])
+        for t in list(layer.ListTimeSamplesForPath(attr.path)):
+            layer.EraseTimeSample(attr.path, t)
+        attr.default = first
+    del layer.GetPrimAtPath("/Character/Skeleton").nameChildren["Anim"]
+    vset.SetVariantSelection("walk")
+    layer.Save()
+    return src
+
+
+def test_the_fill_goes_into_the_selected_variant_only(tmp_path):
+    src = _variants(tmp_path)
+    out = tmp_path / "out.usda"
+    assert main([str(src), "-o", str(out)]) == 0
+    st = Usd.Stage.Open(str(out))
+    a = st.GetPrimAtPath(ANIM).GetAttribute("rotations")
+    assert len(a.GetTimeSamples()) == 221                        # walk: filled
+    st.GetPrimAtPath("/Character/Skeleton").GetVariantSets().GetVariantSet("animation").SetVariantSelection("still")
+    assert st.GetPrimAtPath(ANIM).GetAttribute("rotations").GetTimeSamples() == []   # still: as the file has it
+
+
+def test_variations_beside_an_existing_clip_variant_set(tmp_path):
+    src = _flat(tmp_path)
+    st = Usd.Stage.Open(str(src))
+    vs = st.GetPrimAtPath("/Character/Skeleton").GetVariantSets().AddVariantSet("clip")
+    for n in ("walk", "idle"):
+        vs.AddVariant(n)
+    vs.SetVariantSelection("walk")
+    st.GetRootLayer().Save()
+    out = tmp_path / "out.usda"
+    assert main([str(src), "--variations", "2", "-o", str(out)]) == 0
+    ost = Usd.Stage.Open(str(out))
+    sets = ost.GetPrimAtPath("/Character/Skeleton").GetVariantSets()
+    assert sorted(sets.GetVariantSet("clip").GetVariantNames()) == ["idle", "walk"]     # the user's, untouched
+    assert len(sets.GetVariantSet("clip_1").GetVariantNames()) == 2
+
+
+def test_an_instanceable_character(tmp_path):
+    """The character as an instance (crowd scenes), the animation outside it and bound on
+    the instance: the fill writes the animation only (it failed after the whole fill:
+    authoring to an instance proxy)."""
+    proto = _flat(tmp_path, "character.usda")
+    cst = Usd.Stage.Open(str(proto))                    # the character binds nothing itself
+    cst.GetPrimAtPath("/Character/Skeleton").GetRelationship("skel:animationSource").ClearTargets(True)
+    cst.RemovePrim(ANIM)
+    cst.GetRootLayer().Save()
+    st = Usd.Stage.CreateNew(str(tmp_path / "scene.usda"))
+    world = st.DefinePrim("/World", "Xform")
+    st.SetDefaultPrim(world)
+    st.SetStartTimeCode(0)
+    st.SetEndTimeCode(220)
+    st.SetTimeCodesPerSecond(30)
+    st.SetMetadata("metersPerUnit", 0.01)
+    st.SetMetadata("upAxis", "Y")
+    pst = Usd.Stage.Open(SAMPLE)
+    src_anim = pst.GetPrimAtPath(ANIM)
+    anim = UsdSkel.Animation.Define(st, "/World/Anim")
+    for name in ("joints", "rotations", "translations", "scales"):
+        sa, da = src_anim.GetAttribute(name), anim.GetPrim().GetAttribute(name)
+        if sa.GetTimeSamples():
+            for t in sa.GetTimeSamples():
+                da.Set(sa.Get(t), t)
+        elif sa.HasValue():
+            da.Set(sa.Get())
+    ch = st.DefinePrim("/World/Character")
+    ch.GetReferences().AddReference("./character.usda")
+    ch.SetInstanceable(True)
+    UsdSkel.BindingAPI.Apply(ch).CreateAnimationSourceRel().SetTargets(["/World/Anim"])
+    st.GetRootLayer().Save()
+    out = tmp_path / "scene.out.usda"
+    assert main(["fill", str(tmp_path / "scene.usda"), "--animation", "/World/Anim", "-o", str(out)]) == 0
+    o = Usd.Stage.Open(str(out))
+    assert len(o.GetPrimAtPath("/World/Anim").GetAttribute("rotations").GetTimeSamples()) == 221
+    assert o.GetPrimAtPath("/World/Character").IsInstance()
+
+
+def test_usdz_input_gets_a_usda_layer_and_info_lists_every_character(tmp_path, capsys):
+    from pxr import UsdUtils
+    src = _flat(tmp_path, "c.usdc")
+    pkg = tmp_path / "c.usdz"
+    assert UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(src)), str(pkg))
+    assert main([str(pkg)]) == 0
+    assert (tmp_path / "c.inbetween.usda").exists()
+    assert main([str(pkg), "-o", str(tmp_path / "x.usdz")]) == 2
+    assert "packages are read, not written" in capsys.readouterr().err
+    two = Usd.Stage.CreateNew(str(tmp_path / "two.usda"))
+    for who in ("A", "B"):
+        two.DefinePrim(f"/World/{who}").GetReferences().AddReference("./c.usdc", "/Character")
+    two.GetRootLayer().Save()
+    assert main(["info", str(tmp_path / "two.usda")]) == 0
+    text = capsys.readouterr().out
+    assert "/World/A/Skeleton/Anim" in text and "/World/B/Skeleton/Anim" in text and "--skeleton" in text
