@@ -126,6 +126,12 @@ def _back(filled, rm, original):
             up = np.array([0.0, 1.0, 0.0]) if q is None else quat.inv_rotate(q, np.array([0.0, 1.0, 0.0]))
             out.rotations, out.positions = follow_between_keys(out.rotations, out.positions, original.rotations,
                                                                original.positions, original.keys, par, hips, up)
+        # IK targets beside the body (UE ik_foot_l, ik_hand_gun, ...) keep sitting on the joint they copy
+        from usdinbetween.interchange.iktargets import find_targets, follow_targets
+        if len(kidx):
+            targets = find_targets(original.rotations[kidx], original.positions[kidx], par, hips, mapped)
+            out.rotations, out.positions = follow_targets(out.rotations, out.positions, original.rotations,
+                                                          original.positions, original.keys, par, targets)
     k = original.keys
     out.rotations[k] = original.rotations[k]
     out.positions[k] = original.positions[k]

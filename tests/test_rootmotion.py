@@ -87,3 +87,36 @@ def test_root_motion_bone_travels_with_the_character(tmp_path, capsys):
     assert main(["fill", str(ref), "--keys", "0-9,40,70,100,130", "-o", str(tmp_path / "ref.bvh")]) == 0
     _, Pr = clip_fk(read_bvh(tmp_path / "ref.bvh"))
     assert np.abs(P[:, 1:] - Pr).max() < 1.0
+
+
+def test_ik_target_bones_stay_on_the_feet_and_hands(tmp_path, capsys):
+    """UE's ik_foot_l / ik_foot_r (under ik_foot_root under root) and ik_hand_gun copy the
+    feet's and the right hand's world transforms; in generated frames they were left to
+    their parents, up to a metre off the feet (found by QA)."""
+    lafan, rig_clip = _root_motion_walk()
+    sk = rig_clip.skeleton
+    copies = {"ik_foot_l": "LeftFoot", "ik_foot_r": "RightFoot", "ik_hand_gun": "RightHand"}
+    names = list(sk.names) + ["ik_foot_root"] + list(copies)
+    n0 = len(sk)
+    parents = np.concatenate([sk.parents, [0, n0, n0, 0]])
+    offsets = np.concatenate([sk.offsets, np.zeros((4, 3))])
+    rest = np.concatenate([sk.rest_rotations, quat.identity((4,))])
+    rig = Skeleton(names=names, parents=parents, offsets=offsets, rest_rotations=rest, name="ue_ik")
+    G, P = clip_fk(rig_clip)
+    T = rig_clip.num_frames
+    rot = np.concatenate([rig_clip.rotations, np.tile(quat.identity((4,)), (T, 1, 1))], axis=1)
+    pos = np.concatenate([rig_clip.positions, np.zeros((T, 4, 3))], axis=1)
+    root_g, root_p = G[:, 0], P[:, 0]
+    for k, (ik, body) in enumerate(copies.items()):
+        j, b = n0 + 1 + k, sk.names.index(body)
+        rot[:, j] = quat.inv_mul(root_g, G[:, b])                  # ik_foot_root sits on root, at rest
+        pos[:, j] = quat.inv_rotate(root_g, P[:, b] - root_p)
+    src = tmp_path / "ik.bvh"
+    write_bvh(Clip(rig, rot, pos, fps=rig_clip.fps), src)
+    out = tmp_path / "out.bvh"
+    assert main(["fill", str(src), "--keys", "0-9,40,70,100,130", "-o", str(out)]) == 0, capsys.readouterr().err
+    Go, Po = clip_fk(read_bvh(out))
+    for k, (ik, body) in enumerate(copies.items()):
+        j, b = n0 + 1 + k, names.index(body)
+        assert np.linalg.norm(Po[:, j] - Po[:, b], axis=-1).max() < 1e-3, ik            # on the joint it copies
+        assert np.degrees(quat.angle(Go[:, j], Go[:, b])).max() < 1e-3, ik

@@ -1,0 +1,98 @@
+"""Joints beside the body that copy a body joint: IK targets between keys.
+
+Engine rigs carry bones outside the body's chain that copy a body joint's world transform:
+UE's ``ik_foot_l`` / ``ik_foot_r`` follow the feet, ``ik_hand_gun`` the right hand,
+``ik_hand_l`` / ``ik_hand_r`` the hands; an engine reads them for foot and hand IK. The
+model moves the body; such a joint, left to its own parent between keys, lags up to a metre
+behind the foot it should sit on. A joint outside the body (neither below the hips nor
+above them) that lies on one body joint at every key (within ``tol`` of the body's size)
+follows that joint through the gaps, at the relative transform interpolated between the
+keys' relative transforms. Small pure numpy functions.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import quat
+from .kinematics import fk
+
+
+def _descendants(parents, j: int) -> set[int]:
+    out, stack = set(), [j]
+    children = [[] for _ in parents]
+    for c, p in enumerate(parents):
+        if p >= 0:
+            children[p].append(c)
+    while stack:
+        for c in children[stack.pop()]:
+            out.add(c)
+            stack.append(c)
+    return out
+
+
+def find_targets(keyed_rot, keyed_pos, parents, hips: int, body: set[int], tol: float = 0.015) -> dict[int, int]:
+    """``{joint: body joint it copies}``: joints neither below nor above ``hips`` that lie
+    within ``tol`` times the body's size of one joint of ``body`` at every given (key) frame."""
+    parents = np.asarray(parents)
+    below = _descendants(parents, hips)
+    above, a = set(), int(parents[hips])
+    while a >= 0:
+        above.add(a)
+        a = int(parents[a])
+    _, P = fk(keyed_rot, keyed_pos, parents)
+    cand = [j for j in range(len(parents)) if j not in below and j not in above and j != hips]
+    body = sorted(b for b in body if b in below or b == hips)
+    if not cand or not body:
+        return {}
+    size = float(np.max(np.ptp(P[:, body], axis=1)))
+    out = {}
+    for j in cand:
+        d = np.linalg.norm(P[:, j][:, None] - P[:, body], axis=-1).max(axis=0)   # (len(body),) worst key
+        k = int(np.argmin(d))
+        if d[k] <= tol * size:
+            out[j] = body[k]
+    return out
+
+
+def follow_targets(rotations, positions, keyed_rot, keyed_pos, keys, parents, targets: dict[int, int]):
+    """Local ``(rotations, positions)`` with each joint of ``targets`` following its body
+    joint through the gaps between ``keys`` (held on the nearest key outside them): its
+    transform relative to the body joint is interpolated between the keys' (slerp, lerp)."""
+    rot, pos = np.array(rotations, dtype=np.float64), np.array(positions, dtype=np.float64)
+    kidx = np.flatnonzero(keys)
+    if not targets or len(kidx) == 0:
+        return rot, pos
+    parents = np.asarray(parents)
+    T = rot.shape[0]
+    G, P = fk(rot, pos, parents)
+    Gk, Pk = fk(keyed_rot[kidx], keyed_pos[kidx], parents)
+    # where each key frame sits among the frames: frame t lies between keys i(t) and i(t) + 1
+    t = np.arange(T)
+    i = np.clip(np.searchsorted(kidx, t, side="right") - 1, 0, len(kidx) - 1)
+    i1 = np.minimum(i + 1, len(kidx) - 1)
+    span = np.maximum(kidx[i1] - kidx[i], 1)
+    s = np.where(i1 > i, np.clip((t - kidx[i]) / span, 0.0, 1.0), 0.0)
+    s = np.where(t < kidx[0], 0.0, s)
+    want_r, want_p = G.copy(), P.copy()
+    for j, b in targets.items():
+        rel_r = quat.inv_mul(Gk[:, b], Gk[:, j])                       # (K, 4)
+        rel_p = quat.inv_rotate(Gk[:, b], Pk[:, j] - Pk[:, b])          # (K, 3)
+        r = quat.slerp(rel_r[i], rel_r[i1], s)
+        p = rel_p[i] + s[:, None] * (rel_p[i1] - rel_p[i])
+        want_r[:, j] = quat.mul(G[:, b], r)
+        want_p[:, j] = P[:, b] + quat.rotate(G[:, b], p)
+    for j in sorted(targets, key=lambda j: _depth(parents, j)):          # parents first
+        p = parents[j]
+        if p < 0:
+            rot[:, j], pos[:, j] = want_r[:, j], want_p[:, j]
+        else:
+            rot[:, j] = quat.inv_mul(want_r[:, p], want_r[:, j])
+            pos[:, j] = quat.inv_rotate(want_r[:, p], want_p[:, j] - want_p[:, p])
+    return rot, pos
+
+
+def _depth(parents, j: int) -> int:
+    d = 0
+    while parents[j] >= 0:
+        j, d = int(parents[j]), d + 1
+    return d
