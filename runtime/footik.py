@@ -333,6 +333,46 @@ def lock_feet(rot, root, contacts, offsets, parents, editable=None, threshold: f
     return rot
 
 
+FLOOR_MARGIN_CM = 1.0        # a foot may dip this far below the floor the known frames show (capture does)
+
+
+def floor_height(gpos, frames) -> float:
+    """The floor under a transition: the lowest foot or toe joint (Y up) over the known
+    ``frames`` (its context and its key) of global positions ``gpos`` (T, 22, 3)."""
+    return float(np.asarray(gpos)[np.asarray(frames)][:, CONTACT_JOINTS, 1].min())
+
+
+def keep_above_floor(rot, root, offsets, parents, floor: float, editable=None, margin: float = FLOOR_MARGIN_CM):
+    """Local rotations (T, 22, 4) with no foot or toe joint below ``floor - margin`` on the
+    ``editable`` frames: where one is, the leg (two-bone IK, the knee in its plane) lifts the
+    ankle by as much, and the foot keeps its global orientation. The model, unsure of long
+    gaps, lets a toe sink 6-12 cm into the floor the keys stand on (found by QA)."""
+    rot = np.array(rot, dtype=np.float64, copy=True)
+    T = rot.shape[0]
+    if T == 0:
+        return rot
+    ed = np.ones(T, dtype=bool) if editable is None else np.asarray(editable, dtype=bool)
+    lpos = _lpos(np.asarray(root, dtype=np.float64), offsets, T)
+    gpos = global_positions(rot, lpos, parents)
+    level = float(floor) - float(margin)
+    for (hip, knee, foot, toe), _ in LEGS:
+        lift = np.maximum(level - np.minimum(gpos[:, foot, 1], gpos[:, toe, 1]), 0.0)
+        f = np.flatnonzero(ed & (lift > 1e-9))
+        if not len(f):
+            continue
+        r, lp = rot[f], lpos[f]
+        g = global_positions(r, lp, parents)
+        target = g[:, foot] + lift[f, None] * np.array([0.0, 1.0, 0.0])
+        foot_g = global_rotation(r, parents, foot)
+        r[:, hip], r[:, knee] = two_bone_ik(g[:, hip], g[:, knee], g[:, foot], target,
+                                            global_rotation(r, parents, hip), global_rotation(r, parents, knee),
+                                            r[:, hip], r[:, knee])
+        r[:, foot] = quat.mul(quat.inv(global_rotation(r, parents, knee)), foot_g)
+        rot[f] = quat.normalize(r)
+        gpos[f] = global_positions(rot[f], lp, parents)
+    return rot
+
+
 def apply_foot_ik(clip, contacts, editable=None, threshold: float = THRESHOLD, blend: int = 2):
     """A copy of a LaFAN1 ``clip`` with :func:`lock_feet` applied (its own bone offsets,
     from the first frame's local translations), and the sliding ``(before, after)`` in cm

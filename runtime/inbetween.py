@@ -432,6 +432,10 @@ class Inbetweener:
                                                               self.ik_blend)
                 w_rot[gen] = fixed.rotations[gen]
                 gr.foot_ik, gr.sliding_before_cm, gr.sliding_after_cm = True, before, after
+                # and no foot below the floor the context and the key stand on
+                known = np.r_[np.arange(c), len(w_rot) - 1]
+                w_rot = footik.keep_above_floor(w_rot, w_pos[:, 0], w_pos, parents,
+                                                footik.floor_height(w_gpos, known), editable)
             dp1, dr1 = _motion(w_rot[-2:], w_pos[-2:], parents)
             gr.junction_pos_cm, gr.junction_rot_deg = float(dp1[-1]), float(dr1[-1])
             # back onto the source frames strictly between the keys

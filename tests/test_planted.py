@@ -168,3 +168,31 @@ def test_the_lock_holds_predicted_contacts_where_lockable_and_planted_feet_alway
     np.testing.assert_allclose(c[:, 1], 1.0)
     np.testing.assert_allclose(c[:, 2], 1.0)
     np.testing.assert_allclose(c[:, 3], 0.0)
+
+
+def test_no_foot_below_the_floor_by_hand():
+    """The sample walk sunk 10 cm on frames 5-14: the clamp lifts each ankle by what its
+    lowest foot joint is below floor - margin; the foot keeps its global orientation and
+    frames that may not change are left alone."""
+    from usdinbetween.interchange.bvh import read_bvh
+    from usdinbetween.runtime import footik
+    c = read_bvh("samples/walk_lafan1.bvh")
+    rot, pos = c.rotations[:20].copy(), c.positions[:20].copy()
+    parents = c.skeleton.parents
+    g0 = footik.global_positions(rot, pos, parents)
+    floor = footik.floor_height(g0, np.arange(20))
+    sunk = pos.copy()
+    sunk[5:15, 0, 1] -= 10.0
+    editable = np.ones(20, bool)
+    editable[12:] = False                                   # 12-19 may not change (keys)
+    out = footik.keep_above_floor(rot, sunk[:, 0], sunk, parents, floor, editable)
+    g = footik.global_positions(out, sunk, parents)
+    low = g[:, footik.CONTACT_JOINTS, 1].min(axis=1)
+    assert (low[5:12] >= floor - footik.FLOOR_MARGIN_CM - 1e-6).all()
+    assert np.array_equal(out[12:], rot[12:]) and np.array_equal(out[:5], rot[:5])
+    for foot in (3, 7):
+        before = footik.global_rotation(rot, parents, foot)
+        after = footik.global_rotation(out, parents, foot)
+        assert np.degrees(np.abs(np.arccos(np.clip(np.abs(np.sum(before * after, -1)), 0, 1)) * 2)).max() < 1e-4
+    sunk_low = footik.global_positions(rot, sunk, parents)[5:12][:, footik.CONTACT_JOINTS, 1].min(axis=1)
+    assert (sunk_low < floor - 5).all()                      # it really was below
