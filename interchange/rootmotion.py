@@ -7,8 +7,10 @@ this module gives the joints above them a path through each gap that stays with 
 character, as the capture had it at the keys: over the ground each follows the hips at
 an offset interpolated between the two keys' offsets; its height is interpolated between
 the keys and its rotation slerped. A joint that stands still between two keys stays
-still. The hips' local transform is then recomputed, so every joint's world transform is
-the one the fill gave. Small pure numpy functions.
+still. Hips that never translate under their parent (a Biped's ``Bip01 Pelvis``) keep
+their offset, and the joint above them carries their whole path. The hips' local transform
+is then recomputed, so every joint's world transform is the one the fill gave. Small pure
+numpy functions.
 """
 from __future__ import annotations
 
@@ -69,6 +71,13 @@ def follow_between_keys(rotations: np.ndarray, positions: np.ndarray, keyed_rot:
         still = moved <= still_tol * np.linalg.norm(d0, axis=-1)
         lerp = Pk[i, ab][None] + s[..., None] * (Pk[i + 1, ab] - Pk[i, ab])[None]
         wp[a + 1:b] = np.where(still[None, :, None], lerp, follow + height)
+    top = ab.index(parents[hips])
+    fixed = keyed_pos[kidx, hips]
+    if np.abs(fixed - fixed[0]).max() <= 1e-6 * max(float(np.abs(fixed).max()), 1.0):
+        # hips that never translate under their parent (3ds Max Biped: Bip01 carries the
+        # position, Bip01 Pelvis only turns; a BVH joint with no position channels): the
+        # joint above them carries the hips' whole path, their height included
+        wp[:, top] = hips_p - quat.rotate(wr[:, top], fixed[0][None])
     # world -> local, root first, then the hips under their new parent
     for n, j in enumerate(ab):
         p = parents[j]
@@ -78,7 +87,6 @@ def follow_between_keys(rotations: np.ndarray, positions: np.ndarray, keyed_rot:
             k = ab.index(p)
             rot[:, j] = quat.inv_mul(wr[:, k], wr[:, n])
             pos[:, j] = quat.inv_rotate(wr[:, k], wp[:, n] - wp[:, k])
-    top = ab.index(parents[hips])
     rot[:, hips] = quat.inv_mul(wr[:, top], hips_g)
     pos[:, hips] = quat.inv_rotate(wr[:, top], hips_p - wp[:, top])
     return rot, pos

@@ -120,3 +120,23 @@ def test_ik_target_bones_stay_on_the_feet_and_hands(tmp_path, capsys):
         j, b = n0 + 1 + k, names.index(body)
         assert np.linalg.norm(Po[:, j] - Po[:, b], axis=-1).max() < 1e-3, ik            # on the joint it copies
         assert np.degrees(quat.angle(Go[:, j], Go[:, b])).max() < 1e-3, ik
+
+
+def test_hips_that_never_translate_keep_their_offset():
+    """3ds Max Biped BVH: Bip01 carries the position, Bip01 Pelvis only turns (no position
+    channels). The root takes the hips' whole path, their height included; interpolating
+    its height put the hips up to 6 cm off between keys (found by QA)."""
+    parents = np.array([-1, 0])
+    T = 5
+    rot = np.tile(quat.identity((2,)), (T, 1, 1))
+    pos = np.zeros((T, 2, 3))
+    bob = np.array([0.0, 2.0, -1.0, 3.0, 0.0])
+    pos[:, 1] = np.stack([10.0 * np.arange(T), 90.0 + bob, np.zeros(T)], axis=1)   # the fill's hips (root at origin)
+    keyed_rot, keyed_pos = rot.copy(), np.zeros((T, 2, 3))
+    keyed_pos[:, 0] = np.stack([10.0 * np.arange(T), bob, np.zeros(T)], axis=1)
+    keyed_pos[:, 1] = [0.0, 90.0, 0.0]                                                 # never translates
+    keys = np.array([True, False, False, False, True])
+    r, p = follow_between_keys(rot, pos, keyed_rot, keyed_pos, keys, parents, 1, [0.0, 1.0, 0.0])
+    np.testing.assert_allclose(p[:, 1], np.tile([0.0, 90.0, 0.0], (T, 1)), atol=1e-9)   # the offset kept
+    _, P = fk(r, p, parents)
+    np.testing.assert_allclose(P[:, 1], pos[:, 1], atol=1e-9)                          # the fill's hips, height too
