@@ -341,8 +341,13 @@ def check_assignable(obj, what: str) -> None:
 
 
 def assign(obj, action) -> None:
+    """Make ``action`` the armature's action. The action it replaces (the animator's keys)
+    gets a fake user: left with no user, Blender dropped it when the file was saved."""
     if obj.animation_data is None:
         obj.animation_data_create()
+    prev = obj.animation_data.action
+    if prev is not None and prev != action:
+        prev.use_fake_user = True
     obj.animation_data.action = action
     if hasattr(obj.animation_data, "action_slot") and len(getattr(action, "slots", [])):
         if obj.animation_data.action_slot is None:

@@ -104,6 +104,7 @@ def scenario_sample(out, glb, model=""):
     out["fill"] = _bl_run(bpy, "fill", replace=False)
     act = obj.animation_data.action
     out["new_action"] = act.name
+    out["src_users"] = [bpy.data.actions[src_name].users, bpy.data.actions[src_name].use_fake_user]
     out["src_unchanged"] = _bl_keys(bpy.data.actions[src_name], obj) == before
     out["world"] = _bl_world(bpy, obj, range(0, 221))
     keys = sorted({int(k[0]) for v in before.values() for k in v})
@@ -319,6 +320,27 @@ def scenario_bad(out, glb, corrupt):
     out.update(res)
 
 
+def scenario_lafan1_bvh(out, bvh, keys, model=""):
+    """The LaFAN1 sample walk imported with Blender's own BVH importer (every bone gets a rest
+    orientation of its own, the armature object is a joint above the hips), its action
+    thinned to ``keys`` (Blender frames from 1), then filled."""
+    bpy = _bl_setup(30)
+    from bl_ext.user_default.usdinbetween_blender import adapter
+    bpy.ops.import_anim.bvh(filepath=str(bvh), global_scale=0.01, update_scene_fps=True, update_scene_duration=True)
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    bpy.context.view_layer.objects.active = obj
+    act = obj.animation_data.action
+    keep = {k + 1 for k in keys}
+    for fc in adapter._fcurves(act, obj):
+        for kp in [kp for kp in fc.keyframe_points if int(round(kp.co[0])) not in keep][::-1]:
+            fc.keyframe_points.remove(kp, fast=True)
+        fc.update()
+    bpy.context.scene.usdinbetween.model = model
+    out["fill"] = _bl_run(bpy, "fill", replace=False)
+    out["bones"] = [pb.name for pb in obj.pose.bones]
+    out["world"] = _bl_world(bpy, obj, range(1, 222))
+
+
 def scenario_all(out, zip_path, runs):
     """Install the extension, then every scenario in ``runs`` ([name, key, args]) in this one
     Blender process (each starts from factory settings); a failure is kept per scenario."""
@@ -372,6 +394,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.skipif(_WHY is not None, reason=_WHY
 
 
 MIXAMO_KEYS = list(range(0, 8)) + [32, 56, 80, 96]
+LAFAN1_KEYS = list(range(0, 10)) + [40, 70, 100, 130, 160, 190, 220]
 # The parity checks to 1e-3 of body height run the default model's float32 twin: the int8
 # LSTM quantises its inputs dynamically (the scale of each step's int8 rounding follows the
 # input), so the float32 rounding of Blender's F-curves against the glTF file changes its
@@ -415,6 +438,8 @@ def blender(tmp_path_factory, inputs):
             ("transition", "transition_align", {"a_glb": str(inputs["a"]), "b_glb": str(inputs["b"]), "frames": 20,
                                                 "align": True}),
             ("mixamo", "mixamo", {"bvh_keys": MIXAMO_KEYS, "clip_out": str(inputs["mixamo"])}),
+            ("lafan1_bvh", "lafan1_bvh", {"bvh": str(REPO / "samples" / "walk_lafan1.bvh"), "keys": LAFAN1_KEYS,
+                                          "model": str(PORTABLE)}),
             ("bad", "bad", {"glb": str(inputs["glb"]), "corrupt": str(inputs["corrupt"])})]
     out = root / "all.json"
     p = subprocess.run([BLENDER_PY, __file__, "all", str(out), json.dumps({"zip_path": str(zips[0]), "runs": runs})],
@@ -458,6 +483,9 @@ def test_fill_matches_the_command_line_and_keeps_the_keys(blender, tmp_path):
     glb = REPO / "samples" / "stage.glb"
     d = blender("sample")
     assert d["fill_default"] == [["FINISHED"], []]
+    # the animator's keyed action survives a save: it keeps a fake user once the fill replaces it
+    # (with no user Blender dropped it on save, found by QA)
+    assert d["src_users"][1] is True and d["src_users"][0] >= 1, d["src_users"]
     out = tmp_path / "cli_default.glb"
     _cli(glb, "-o", out)                                      # the shipped int8 default on both sides
     gp, clip = _world_of(out, d["bones"])
@@ -549,6 +577,23 @@ def test_mixamo_armature_at_24_fps(blender, inputs, tmp_path):
     err = np.linalg.norm(w - gp, axis=-1).max()
     assert err < 1e-3 * h, (err, h)
     assert d["bones"][0] == "mixamorig:Hips"
+
+
+def test_a_lafan1_bvh_imported_by_blender_fills_as_the_command_line(blender, tmp_path):
+    """Blender's BVH importer gives every bone its own rest orientation; the armature is
+    LaFAN1's skeleton, carried exactly (it was calibrated through a T-pose: the fill 29-60 cm
+    from the command line's on the same keys, found by QA)."""
+    d = blender("lafan1_bvh")
+    assert d["fill"] == [["FINISHED"], []], d["fill"]
+    w = np.array(d["world"])
+    out = tmp_path / "walk.out.bvh"
+    _cli(REPO / "samples" / "walk_lafan1.bvh", "--keys", ",".join(map(str, LAFAN1_KEYS)), "--model", PORTABLE,
+         "-o", out)
+    gp, clip = _world_of(out, d["bones"])
+    assert np.linalg.norm(w[LAFAN1_KEYS] - gp[LAFAN1_KEYS], axis=-1).max() < 0.05       # keys (cm)
+    err = np.linalg.norm(w - gp, axis=-1)
+    assert err.max() < 1e-2 * _height(gp), err.max()                                      # 1 % of body height
+    assert err.mean() < 0.1, err.mean()
 
 
 def test_bad_input_is_one_clear_report_and_changes_nothing(blender):

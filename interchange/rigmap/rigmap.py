@@ -25,6 +25,7 @@ from ..errors import InputError, RigMapError
 from ..kinematics import fk, local_from_global_rotations
 from ..skeleton import Skeleton, lafan1
 from . import names as nm
+from . import restcarry
 from .reference import globals_from_axes, reference_globals
 from .structure import StructureError, StructureMatch, match_structure
 
@@ -133,6 +134,7 @@ class RigMap:
     body_height: float = 0.0                # LaFAN1 height in the canonical T-pose (cm)
     bounds: dict = field(default_factory=dict)  # LaFAN1 joint -> proportion mismatch bound (cm, LaFAN1 scale)
     turned: tuple | None = None              # (R, s): the source is LaFAN1 with every bone turned by R, scaled by s
+    rest_carry: object = None                # restcarry.RestCarry: LaFAN1 inside the rig, its rest pose LaFAN1's zero pose
 
     # ----------------------------------------------------------------- building
     @classmethod
@@ -181,6 +183,12 @@ class RigMap:
                 deg = np.degrees(quat.angle(rm.turned[0], quat.identity(())))
                 rm.notes.append("LaFAN1's skeleton" + (f" with every bone turned {deg:.0f} deg (exported in other axes)" if deg > 1 else "")
                                 + (f", scaled {rm.turned[1]:.3g}x" if abs(rm.turned[1] - 1) > 1e-3 else "") + ": carried exactly")
+        if rm.turned is None:
+            rm.rest_carry = restcarry.find(skeleton, mapping, lafan)
+            if rm.rest_carry is not None:
+                rm.scale = 1.0 / rm.rest_carry.s
+                rm.notes.append("LaFAN1's skeleton with joint axes of its own (its rest pose LaFAN1's zero pose"
+                                + (", under extra root joints" if len(skeleton) > len(lafan) else "") + "): carried exactly")
         return rm
 
     def _unturn(self, clip: Clip) -> Clip:
@@ -413,8 +421,8 @@ class RigMap:
     def to_lafan1(self, clip: Clip) -> Clip:
         """The clip on the LaFAN1 skeleton (cm, same fps and keys; a Z-up clip turned Y up)."""
         self._check_clip(clip)
-        if self.turned is not None:
-            out = self._unturn(clip)
+        if self.turned is not None or self.rest_carry is not None:
+            out = self._unturn(clip) if self.turned is not None else restcarry.to_lafan1(self.rest_carry, clip, self.target)
             q = upaxis.clip_up_rotation(out, 0, self.target.index("Head"))
             return out if q is None else upaxis.turn_clip(out, q)
         q = self.up_rotation(clip)
@@ -441,6 +449,13 @@ class RigMap:
         gets a Z-up result."""
         if not clip.skeleton.same_topology(self.target):
             raise InputError(f"{clip.source or 'clip'}: from_lafan1 needs a clip on the LaFAN1 skeleton")
+        if self.rest_carry is not None:
+            if like is not None and like.skeleton.same_topology(self.source):
+                q = upaxis.clip_up_rotation(restcarry.to_lafan1(self.rest_carry, like, self.target), 0,
+                                            self.target.index("Head"))
+                if q is not None:
+                    clip = upaxis.turn_clip(clip, quat.inv(q))
+            return restcarry.from_lafan1(self.rest_carry, clip, self.source, like)
         if self.turned is not None:
             R, s = self.turned
             if like is not None and like.skeleton.same_topology(self.source):
@@ -557,8 +572,23 @@ def check_output(rm: RigMap, out: Clip, lafan: Clip, where: str = "", tolerance:
     if not out.skeleton.same_topology(rm.source) or not lafan.skeleton.same_topology(rm.target) or out.num_frames != lafan.num_frames:
         raise RigMapError(f"{where or 'output'}: the clip to check is not the rig map's source clip of the same length")
     scale = rm.scale
-    if rm.turned is not None:                # compared as it was carried: on LaFAN1's axes, in cm, Y up
-        out, scale = rm._unturn(out), 1.0
+    if rm.turned is not None or rm.rest_carry is not None:   # compared as it was carried: on LaFAN1's axes, cm, Y up
+        on_lafan = rm._unturn(out) if rm.turned is not None else restcarry.to_lafan1(rm.rest_carry, out, rm.target)
+        if rm.rest_carry is not None:        # LaFAN1's joints, checked on LaFAN1
+            q = upaxis.clip_up_rotation(on_lafan, 0, rm.target.index("Head"))
+            if q is not None:
+                on_lafan = upaxis.turn_clip(on_lafan, q)
+            _, ps = fk(on_lafan.rotations, on_lafan.positions, rm.target.parents)
+            _, pl = fk(lafan.rotations, lafan.positions, rm.target.parents)
+            err = np.linalg.norm(ps - pl, axis=-1)
+            H = rm.body_height or 1.0
+            t, k = np.unravel_index(int(np.argmax(err)), err.shape)
+            if err[t, k] / H > tolerance:
+                raise RigMapError(f"{where or 'output'}: after carrying the result back onto the rig, joint "
+                                  f"{rm.source.names[rm.rest_carry.idx[k]]!r} is {err[t, k]:.1f} cm from the model's pose "
+                                  f"at frame {t}; the rig map is wrong for this rig. Check it with `usdinbetween rigmap FILE`")
+            return float(err.max() / H)
+        out, scale = on_lafan, 1.0
         q = upaxis.clip_up_rotation(out, 0, rm.target.index("Head"))
     else:
         q = rm.up_rotation(out)              # a Z-up rig's clip is compared turned Y up, as it was mapped
