@@ -101,6 +101,9 @@ def default_model_path() -> Path:
 
 # --------------------------------------------------------------------- input checks
 
+MAX_POSITION_CM = 1e7     # 100 km: the command line's limit too (interchange.limits.MAX_ABS_VALUE)
+
+
 def check_quats(q, what: str) -> np.ndarray:
     """float64 unit quaternions from ``q``: near-unit ones (| |q| - 1 | < 1e-3) are
     normalised; NaN, infinities and others raise InputError naming the first bad one."""
@@ -126,6 +129,11 @@ def check_points(p, what: str, shape: tuple) -> np.ndarray:
     if not np.isfinite(p).all():
         idx = np.argwhere(~np.isfinite(p))[0]
         raise InputError(f"{what}: non-finite value at index {tuple(int(i) for i in idx)}")
+    far = np.abs(p) > MAX_POSITION_CM
+    if far.any():   # float32 in the graph: 1e9 cm rounds to 64 cm steps, 1e30 overflows
+        idx = tuple(int(i) for i in np.argwhere(far)[0])
+        raise InputError(f"{what}: {p[idx]:g} cm at index {idx} is beyond +-{MAX_POSITION_CM:g} cm (positions are "
+                         "centimetres, Y up; a world this large needs a local origin)")
     return p
 
 

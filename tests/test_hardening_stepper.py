@@ -103,3 +103,18 @@ def test_start_with_junk_raises_the_projects_error(handles, make_motion, value, 
         s.start(**args)
     except UsdInbetweenError:
         pass
+
+
+@pytest.mark.parametrize("where", ["context", "target"])
+def test_positions_beyond_100_km_are_refused(handles, make_motion, where):
+    """The graph runs in float32: a root 1e9 cm out is rounded to 64 cm steps and 1e30
+    overflowed, answered without a word (found by QA); the command line's limit applies."""
+    s = handles[0]
+    rot, root = make_motion(20, 3)
+    far = root.copy()
+    far[:, 0] += 1e30
+    ctx, tgt = (far, root) if where == "context" else (root, far)
+    with pytest.raises(UsdInbetweenError, match="beyond"):
+        s.start(rot[:10], ctx[:10], rot[-1], tgt[-1], 5)
+    h = s.start(rot[:10], root[:10] + 5e6, rot[-1], root[-1] + 5e6, 5)      # 50 km out is still fine
+    assert np.isfinite(s.step(h).root).all()
