@@ -78,6 +78,13 @@ class _Progress:
             self.ws.status_text_set(None)
 
 
+def _in_blender(msg: str) -> str:
+    """The command line's advice in Blender's words: a map goes in the Rig Map field."""
+    return (msg.replace("pass it with --rig-map map.json", "set it in the Rig Map field")
+            .replace("pass a corrected one with --rig-map", "set a corrected one in the Rig Map field")
+            .replace("--rig-map", "the Rig Map field"))
+
+
 class _Base:
     bl_options = {"REGISTER", "UNDO"}
 
@@ -95,7 +102,7 @@ class _Base:
             prog = _Progress(context, self.total(context), self.bl_label)
             msg = self.run(context, _options(context.scene.usdinbetween), prog)
         except UsdInbetweenError as e:
-            self.report({"ERROR"}, str(e))
+            self.report({"ERROR"}, _in_blender(str(e)))
             return {"CANCELLED"}
         except Exception as e:       # never a traceback in the user's face; nothing was written
             self.report({"ERROR"}, f"{self.bl_label} failed: {type(e).__name__}: {e}")

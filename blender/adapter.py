@@ -150,16 +150,23 @@ def rig_of(obj) -> Rig:
     return Rig(obj=obj, bones=names, parents=parents, rest_rot=rest_rot, rest_pos=rest_pos, scale_cm=s, modes=modes)
 
 
-def check_drivers_and_constraints(obj) -> None:
-    """Refuse bones moved by constraints or drivers: the action alone is not the motion."""
-    busy = [pb.name for pb in obj.pose.bones if any(c.enabled and c.influence > 0 for c in pb.constraints)]
+def check_drivers_and_constraints(obj, bones=None) -> None:
+    """Refuse bones moved by constraints or drivers: the action alone is not the motion.
+    ``bones``: only these matter (the bones the rig map drives and those above them); a
+    constraint elsewhere (an eye's Damped Track, a finger's limit) was refused too, with
+    advice that led nowhere (found by QA)."""
+    def counts(pb):
+        return bones is None or pb.name in bones
+    busy = [pb.name for pb in obj.pose.bones
+            if counts(pb) and any(c.enabled and c.influence > 0 for c in pb.constraints)]
     if busy:
         raise InputError(f"armature {obj.name!r}: bones {', '.join(busy[:6])}{' ...' if len(busy) > 6 else ''} are driven by "
                          f"constraints, which are not baked: bake the action first (Pose > Animation > Bake Action, "
                          f"Visual Keying) or disable the constraints")
     ad = obj.animation_data
     if ad is not None:
-        driven = sorted({_bone_of(d.data_path)[0] for d in ad.drivers if _bone_of(d.data_path)[0]})
+        driven = sorted({_bone_of(d.data_path)[0] for d in ad.drivers if _bone_of(d.data_path)[0]
+                         and (bones is None or _bone_of(d.data_path)[0] in bones)})
         if driven:
             raise InputError(f"armature {obj.name!r}: bones {', '.join(driven[:6])} are moved by drivers, which are not "
                              f"baked: bake the action first (Pose > Animation > Bake Action)")

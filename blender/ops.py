@@ -47,6 +47,17 @@ def inbetweener(opts: Options) -> Inbetweener:
     return ib
 
 
+def _with_ancestors(obj, bones: set) -> set:
+    """``bones`` and every bone above them: what moves the mapped bones."""
+    out = set()
+    for name in bones:
+        b = obj.pose.bones.get(name)
+        while b is not None and b.name not in out:
+            out.add(b.name)
+            b = b.parent
+    return out
+
+
 def _mapped_bones(rig: adapter.Rig, rm) -> set:
     if rm is None:
         return set(rig.bones)
@@ -57,7 +68,6 @@ def _mapped_bones(rig: adapter.Rig, rm) -> set:
 def _prepared(obj, scene):
     """(rig, action data, clip) of the active armature's action, checked."""
     rig = adapter.rig_of(obj)
-    adapter.check_drivers_and_constraints(obj)
     action = obj.animation_data.action if obj.animation_data else None
     data = adapter.read_action(rig, action)
     clip = adapter.clip_of(rig, data, adapter.scene_fps(scene), name=action.name)
@@ -69,6 +79,7 @@ def _fill_clip(rig, data, clip, opts: Options, seed, sigma, progress=None):
         raise InputError(f"{clip.source}: every frame from the first key to the last is a key; nothing to fill")
     lafan, rm = cli._to_lafan(clip, _rig_map(opts), clip.source)
     mapped = _mapped_bones(rig, rm)
+    adapter.check_drivers_and_constraints(rig.obj, _with_ancestors(rig.obj, mapped))
     if not (data.keyed & mapped):
         raise InputError(f"{clip.source}: the action keys only bones the rig map does not drive "
                          f"({', '.join(sorted(data.keyed)[:6])}); key the body bones (hips, spine, legs, arms)")

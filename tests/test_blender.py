@@ -266,6 +266,20 @@ def scenario_bad(out, glb, corrupt):
     res["constraint"] = _bl_run(bpy, "fill")
     res["constraint_unchanged"] = _bl_state(bpy) == state
     obj.pose.bones["calf_l"].constraints.remove(c)
+    # a constraint on a bone the map does not drive (an eye's Damped Track) does not block the fill
+    bpy.ops.object.mode_set(mode="EDIT")
+    head = obj.data.edit_bones["head"]
+    eye = obj.data.edit_bones.new("eye_l")
+    eye.head = head.tail
+    eye.tail = head.tail + (head.tail - head.head) * 0.3
+    eye.parent = head
+    bpy.ops.object.mode_set(mode="OBJECT")
+    obj.pose.bones["eye_l"].constraints.new("DAMPED_TRACK")
+    res["eye_constraint"] = _bl_run(bpy, "fill", replace=False)
+    made = obj.animation_data.action
+    if made is not act:
+        obj.animation_data.action = act
+        bpy.data.actions.remove(made)
     # the action edited in NLA tweak mode: a new action cannot be assigned (it failed with a raw
     # AttributeError and left the new actions behind)
     track = obj.animation_data.nla_tracks.new()
@@ -609,6 +623,7 @@ def test_bad_input_is_one_clear_report_and_changes_nothing(blender):
     one("missing_model", "/nonexistent/model.onnx", "no such model file")
     one("corrupt_model", "corrupt.onnx", "not a readable onnx model")
     one("constraint", "calf_l", "constraints", "not baked")
+    assert d["eye_constraint"][0] == ["FINISHED"], d["eye_constraint"]
     one("bad_rig", "cannot map the rig")
     one("unmapped_keys", "keys only bones the rig map does not drive", "neck_02")
     one("one_key", "1 keyed frame", "at least two keys")
