@@ -415,3 +415,45 @@ def test_a_face_root_named_so_ends_the_neck_chain():
     st = match_structure(moved)
     assert moved.names[st.mapping["Head"]] == "CC_Base_Head"
     assert moved.names[st.mapping["Neck"]] == expected["Neck"]
+
+
+def test_a_crouched_rest_pose_does_not_shift_the_legs():
+    """A Mixamo-named rig whose rest (bind) pose is a deep crouch (thighs 75 deg up, knees
+    bent 75 deg, the trunk leaning 30 deg): structure shifted every leg joint one down with
+    confidence 0.5-0.66 and rigmap accepted it (found by QA). Unsure structure gives way to
+    a whole preset's names (a crouch too deep to stand is then refused as no standing pose)."""
+    from usdinbetween.interchange.kinematics import local_from_global_rotations
+    from usdinbetween.interchange.skeleton import Skeleton
+    sk, _ = rigs.preset_rig("mixamo", np.random.default_rng(8))
+    g, p = fk(sk.rest_rotations, sk.offsets, sk.parents)
+    names = list(sk.names)
+    parents = list(sk.parents)
+    offsets = list(sk.offsets)
+    rest_g = list(g)
+    for side in ("Left", "Right"):                       # Mixamo's toe end joints
+        toe = next(i for i, n in enumerate(names) if n.endswith(side + "ToeBase"))
+        names.append(names[toe].replace("ToeBase", "Toe_End"))
+        parents.append(toe)
+        offsets.append(quat.inv_rotate(g[toe], np.array([0.0, 0.0, 8.0])))
+        rest_g.append(g[toe])
+    G = np.array(rest_g)
+    lat = np.array([1.0, 0.0, 0.0])
+    idx = {n.split(":")[-1]: i for i, n in enumerate(names)}
+    bend = lambda deg: quat.from_angle_axis(np.radians(deg), lat)
+    kids = {j: [c for c in range(len(names)) if parents[c] == j] for j in range(len(names))}
+
+    def turn(j, q):                                     # the joint and everything below it
+        G[j] = quat.mul(q, G[j])
+        for c in kids[j]:
+            turn(c, q)
+    for side in ("Left", "Right"):
+        turn(idx[side + "UpLeg"], bend(-75.0))
+        turn(idx[side + "Leg"], bend(150.0))
+    turn(idx["Spine"], bend(30.0))
+    crouch = Skeleton(names, np.array(parents), np.array(offsets),
+                      rest_rotations=local_from_global_rotations(G, np.array(parents)), name="crouch")
+    rm = RigMap.build(crouch)
+    for side in ("Left", "Right"):
+        for part, name in (("UpLeg", "UpLeg"), ("Leg", "Leg"), ("Foot", "Foot"), ("Toe", "ToeBase")):
+            assert names[rm.mapping[side + part]].endswith(side + name), (side + part, names[rm.mapping[side + part]])
+    assert any("structure unsure" in n for n in rm.notes)

@@ -30,6 +30,7 @@ from .reference import globals_from_axes, reference_globals
 from .structure import StructureError, StructureMatch, match_structure
 
 LAFAN1_JOINTS = lafan1().names
+STRUCTURE_SURE = 0.7     # below this confidence on a joint where a preset's names disagree, the names win
 
 
 def _leg_length(gpos: np.ndarray, m: dict) -> float:
@@ -225,6 +226,13 @@ class RigMap:
             return pname, st.mapping, nm.load_preset(pname), st, notes
         if pname:
             diff = [k for k in st.mapping if pmap.get(k) != st.mapping[k]]
+            unsure = min(st.detail[k].confidence for k in diff)
+            if unsure < STRUCTURE_SURE:
+                # a pose that hardly stands (a deep crouch as the rest pose) shifted every leg joint
+                # one down with confidence 0.5-0.66 (found by QA): a whole preset's names win then
+                return pname, pmap, nm.load_preset(pname), None, notes + [
+                    f"structure unsure in the {st.pose} (confidence {unsure:.2f} on {', '.join(diff)}): "
+                    f"mapped by the names of preset {pname}"]
             notes.append(f"preset {pname} disagrees on {', '.join(diff)}: structure wins")
         return "structure", st.mapping, {}, st, notes
 
