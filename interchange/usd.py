@@ -316,6 +316,15 @@ def _skeleton_info(stage, prim, path: str, time: float) -> _SkelInfo:
     if not tokens:
         raise InputError(f"{where}: has no joints")
     limits.check_joints(where, len(tokens))
+    from pxr import Sdf
+    def prim_path(t):
+        ok = Sdf.Path.IsValidPathString(t)
+        return bool(ok[0] if isinstance(ok, tuple) else ok) and Sdf.Path(t).IsPrimPath()
+    bad = next((t for t in tokens if not prim_path(t)), None)
+    if bad is not None:   # UsdSkel cannot read the hierarchy from it: every joint became a root
+        raise InputError(f"{where}: joint {bad!r} is not a valid USD path (joint tokens are paths of "
+                         f"identifiers: no spaces, colons or dots), so no tool can read the hierarchy; "
+                         f"write it as {'/'.join(_valid_identifier(x) for x in bad.split('/'))!r}")
     topo = sq.GetTopology()
     ok, why = topo.Validate()
     if not ok:

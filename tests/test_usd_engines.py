@@ -179,3 +179,20 @@ def test_usdz_input_gets_a_usda_layer_and_info_lists_every_character(tmp_path, c
     assert main(["info", str(tmp_path / "two.usda")]) == 0
     text = capsys.readouterr().out
     assert "/World/A/Skeleton/Anim" in text and "/World/B/Skeleton/Anim" in text and "--skeleton" in text
+
+
+def test_joint_tokens_that_are_not_usd_paths(tmp_path, capsys):
+    """Joint tokens with spaces or colons (``Bip01/Bip01 Pelvis``, ``mixamorig:Hips``) are not
+    USD paths: UsdSkel reads no hierarchy from them, and the tool said "no chest with two
+    arms" of a standing rig (found by QA). One line names the joint and the fix."""
+    src = _flat(tmp_path)
+    st = Usd.Stage.Open(str(src))
+    skel = UsdSkel.Skeleton(st.GetPrimAtPath("/Character/Skeleton"))
+    tokens = list(skel.GetJointsAttr().Get())
+    bad = [t.replace("pelvis", "my pelvis") for t in tokens]
+    skel.GetJointsAttr().Set(bad)
+    UsdSkel.Animation(st.GetPrimAtPath(ANIM)).GetJointsAttr().Set(bad)
+    st.GetRootLayer().Save()
+    assert main(["info", str(src)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "is not a valid USD path" in err and "my_pelvis" in err, err
