@@ -199,7 +199,11 @@ def key_velocity(key_rot, next_rot, key_root, next_root, step: float = 1.0):
     """The velocity at a key from the frame after it, per model frame (``step`` source frames):
     ``(rot (J, 3), root (3,))``, each joint's local rotation ``inv(key) * next`` as a scaled
     angle-axis vector, and the root's translation, both times ``step``."""
-    d = quat.inv_mul(quat.normalize(key_rot), quat.normalize(next_rot))
+    key_rot, next_rot = check_quats(key_rot, "key_velocity key_rot"), check_quats(next_rot, "key_velocity next_rot")
+    if key_rot.shape != next_rot.shape or np.shape(key_root)[-1:] != (3,) or np.shape(next_root) != np.shape(key_root):
+        raise InputError(f"key_velocity(key_rot (22, 4), next_rot (22, 4), key_root (3,), next_root (3,)): got shapes "
+                         f"{key_rot.shape}, {next_rot.shape}, {np.shape(key_root)}, {np.shape(next_root)}")
+    d = quat.inv_mul(key_rot, next_rot)
     return (quat.to_scaled_angle_axis(d) * float(step),
             (np.asarray(next_root, dtype=np.float64) - np.asarray(key_root, dtype=np.float64)) * float(step))
 

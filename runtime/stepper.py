@@ -580,8 +580,11 @@ class Stepper:
         noise drawn at the start is kept. For a batched handle ``index`` (int, slice or
         array; None: all rows) selects the rows, and the arguments carry those rows' shape
         ((k, 22, 4), (k, 3), (k,)) or broadcast."""
-        rows = np.arange(h.batch)[slice(None) if index is None else index]
-        rows = np.atleast_1d(rows)
+        try:
+            rows = np.atleast_1d(np.arange(h.batch)[slice(None) if index is None else index])
+        except (IndexError, TypeError, ValueError):
+            raise InputError(f"set_target: index {index!r} does not select rows of a batch of {h.batch} "
+                             f"(an int 0..{h.batch - 1}, a slice or an array of them)") from None
         k = len(rows)
         if k == 0:
             return

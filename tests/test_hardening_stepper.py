@@ -118,3 +118,15 @@ def test_positions_beyond_100_km_are_refused(handles, make_motion, where):
         s.start(rot[:10], ctx[:10], rot[-1], tgt[-1], 5)
     h = s.start(rot[:10], root[:10] + 5e6, rot[-1], root[-1] + 5e6, 5)      # 50 km out is still fine
     assert np.isfinite(s.step(h).root).all()
+
+
+def test_set_target_index_and_key_velocity_arguments_are_named(handles, make_motion):
+    """A row index outside the batch and key_velocity's arguments out of order got a
+    generic shape message and a raw IndexError (found by QA)."""
+    from usdinbetween.runtime.inbetween import key_velocity
+    b, hb = handles[2], handles[3]
+    rot, root = make_motion(20, 3)
+    with pytest.raises(UsdInbetweenError, match="index 9 does not select rows of a batch of 3"):
+        b.set_target(hb, rot[-1], root[-1], index=9)
+    with pytest.raises(UsdInbetweenError, match="key_velocity"):
+        key_velocity(rot[0], root[0], rot[1], root[1])
