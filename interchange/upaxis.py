@@ -17,6 +17,7 @@ from .kinematics import fk
 
 Z_UP_TO_Y_UP = np.array([np.cos(-np.pi / 4), np.sin(-np.pi / 4), 0.0, 0.0])   # w, x, y, z: -90 deg about X
 Z_UP_SHARE = 0.75       # share of frames whose up is within 45 deg of +Z
+Y_UP_VETO = 0.10        # ... while fewer than this share stand along +Y
 _COS45 = np.sqrt(0.5)
 _MAX_FRAMES = 240       # frames looked at (evenly spread)
 
@@ -29,9 +30,12 @@ def up_directions(rotations, positions, parents, hips: int, head: int) -> np.nda
 
 
 def is_z_up(up: np.ndarray) -> bool:
-    """True when most of the (T, 3) up directions point along +Z, not +Y."""
+    """True when most of the (T, 3) up directions point along +Z and hardly any along +Y: a
+    clip that stands along +Y for a tenth of its frames is Y up (the file formats' own
+    convention) however long it lies along +Z (a Y-up clip of getting up from lying prone,
+    head towards +Z, was taken for Z-up and its feet clamped on the wrong axis, found by QA)."""
     up = np.asarray(up, dtype=np.float64).reshape(-1, 3)
-    return bool(len(up) and np.mean(up[:, 2] > _COS45) >= Z_UP_SHARE)
+    return bool(len(up) and np.mean(up[:, 2] > _COS45) >= Z_UP_SHARE and np.mean(up[:, 1] > _COS45) < Y_UP_VETO)
 
 
 def clip_up_rotation(clip, hips: int, head: int):

@@ -49,6 +49,8 @@ from .stepper import Stepper, check_quats, contacts_from_positions
 
 DEFAULT_BLEND_FRAMES = 8
 HOLD_TOL_CM = 0.05       # keys whose joints all lie within this (world, cm) of each other are one pose: a hold
+HOLD_FADE_CM = 5.0       # ... and the hold fades into the model's transition as they differ by up to this
+HOLD_FADE_DEG = 10.0     # ... or by up to this at a joint
 FAST_M_PER_S = 10.0      # hips faster than this between two keys (a sprinter peaks near 12 m/s): said in the report
 
 
@@ -232,16 +234,24 @@ def match_key_velocity(rot, root, key_rot, key_root, vel_rot, vel_root, frames: 
     return rot, root
 
 
-def same_pose(rot_a, pos_a, rot_b, pos_b, parents, tol_cm: float = HOLD_TOL_CM) -> bool:
-    """True when two poses put every joint within ``tol_cm`` of each other (world, cm) and
-    turn every joint alike (within 0.1 deg): two identical keys, which an animator sets to
-    hold a pose. The model, asked for a transition between them, walks off and back (a
-    mid-stride pose held for 30 frames: the hand 67 cm away)."""
+def pose_difference(rot_a, pos_a, rot_b, pos_b, parents):
+    """``(cm, deg)``: the largest world distance of a joint between two poses and the largest
+    local rotation angle between them."""
     ga = global_positions(rot_a, pos_a, parents)
     gb = global_positions(rot_b, pos_b, parents)
-    if np.linalg.norm(ga - gb, axis=-1).max() > tol_cm:
-        return False
-    return float(_quat_angle_deg(rot_a, rot_b).max()) <= 0.1
+    return float(np.linalg.norm(ga - gb, axis=-1).max()), float(_quat_angle_deg(rot_a, rot_b).max())
+
+
+def hold_weight(rot_a, pos_a, rot_b, pos_b, parents) -> float:
+    """How much of a gap is the keys' own interpolation instead of the model: 1 for two
+    identical keys (every joint within ``HOLD_TOL_CM`` and 0.1 deg: an animator's hold),
+    falling smoothly to 0 as the keys differ by up to ``HOLD_FADE_CM`` (a joint) or
+    ``HOLD_FADE_DEG``. The model, asked for a transition between two nearly equal keys,
+    walks off and back (a mid-stride pose keyed again 30 frames later: the hand 62 cm away)
+    however small the difference; a hard threshold made 0.4 mm hold and 0.5 mm step (QA)."""
+    d_cm, d_deg = pose_difference(rot_a, pos_a, rot_b, pos_b, parents)
+    x = max((d_cm - HOLD_TOL_CM) / (HOLD_FADE_CM - HOLD_TOL_CM), (d_deg - 0.1) / (HOLD_FADE_DEG - 0.1))
+    return float(1.0 - smoothstep(x))
 
 
 def gap_notes(a: int, b: int, root_a, root_b, fps: float, model_frames: int, max_transition: int) -> list:
@@ -356,13 +366,18 @@ class Inbetweener:
             a = s - 1
             n, step = resample.gap_plan(a, b, clip.fps, st.fps)
             inner = np.arange(s, b)
-            if same_pose(rot[a], pos[a], rot[b], pos[b], parents):   # an animator's hold: the keys say so
-                rot[s:b], pos[s:b] = rot[a], pos[a]
+            hold = hold_weight(rot[a], pos[a], rot[b], pos[b], parents)
+            if hold >= 1.0:   # an animator's hold: the keys say so
+                r_in, p_in = resample.sample_frames(rot[[a, b]], pos[[a, b]], (inner - a) / (b - a))
+                rot[s:b], pos[s:b] = r_in, p_in
                 valid[s:b] = True
                 report.holds.append((int(s), int(b - 1)))
                 if progress is not None:
                     progress.update(1)
                 continue
+            if hold > 0.0:
+                report.notes.append(f"frames {s}-{b - 1}: keys {a} and {b} nearly the same pose: the fill is "
+                                    f"{100 * hold:.0f} % their interpolation")
             report.notes += gap_notes(a, b, pos[a, 0], pos[b, 0], clip.fps, n, st.max_transition)
             if n == 0:   # keys closer than 1.5 model frames: nothing for the model to generate
                 r_in, p_in = resample.sample_frames(rot[[a, b]], pos[[a, b]], (inner - a) / (b - a))
@@ -390,6 +405,11 @@ class Inbetweener:
                 c_rot, c_pos[:, 0], rot[b], pos[b, 0], n, sigma=sigma, seed=rng, blend=False,
                 context_contacts=cc)
             key_rot = check_quats(rot[b], "key")
+            if hold > 0.0:   # nearly equal keys: that much of the keys' own interpolation
+                t_in = (np.arange(1, n + 1) / (n + 1.0))[:, None]
+                g_rot = quat.slerp(g_rot, quat.slerp(c_rot[-1][None], key_rot[None], t_in), hold)
+                g_root = (1.0 - hold) * g_root + hold * (c_pos[-1, 0][None] + t_in * (pos[b, 0] - c_pos[-1, 0])[None])
+                p_rot, p_root = quat.slerp(p_rot, key_rot, hold), (1.0 - hold) * p_root + hold * pos[b, 0]
             # the gap on the model grid: context (ending with key a), n generated, key b
             w_rot = np.concatenate([c_rot, g_rot, rot[b:b + 1]], axis=0)
             w_pos = np.concatenate([c_pos, np.repeat(c_pos[-1:], n, axis=0), pos[b:b + 1]], axis=0)
@@ -402,13 +422,20 @@ class Inbetweener:
             ap = float(np.linalg.norm(global_positions(key_rot, pos[b], parents)
                                       - global_positions(p_rot, pred_lp, parents), axis=-1).mean())
             ar = float(_quat_angle_deg(key_rot, p_rot).mean())
-            matched = bool(blend and self.match_velocity and b + 1 < T and keys[b + 1])
+            nxt = kidx[kidx > b]
+            into_hold = bool(len(nxt) and nxt[0] - b > 1 and
+                             hold_weight(rot[b], pos[b], rot[nxt[0]], pos[nxt[0]], parents) >= 1.0)
+            authored_next = bool(b + 1 < T and keys[b + 1])
+            matched = bool(blend and self.match_velocity and (authored_next or into_hold))
             if blend:
                 w_rot[gen], w_pos[gen, 0] = blend_residual(g_rot, g_root, key_rot, pos[b, 0], p_rot, p_root,
                                                            self.blend_frames)
-            if matched:   # the frame after the key is authored: arrive at the key's own velocity
-                v_rot, v_root = key_velocity(key_rot, check_quats(rot[b + 1], f"{where}: key frame {b + 1} rotations"),
-                                             pos[b, 0], pos[b + 1, 0], step)
+            if matched:   # the frame after the key is authored, or a hold follows: arrive at the key's own velocity
+                if authored_next:
+                    v_rot, v_root = key_velocity(key_rot, check_quats(rot[b + 1], f"{where}: key frame {b + 1} rotations"),
+                                                 pos[b, 0], pos[b + 1, 0], step)
+                else:          # into a hold: standing still
+                    v_rot, v_root = np.zeros((key_rot.shape[0], 3)), np.zeros(3)
                 w_rot[gen], w_pos[gen, 0] = match_key_velocity(w_rot[gen], w_pos[gen, 0], key_rot, pos[b, 0],
                                                                v_rot, v_root, self.blend_frames)
             gr = GapReport(start=s, key=b, frames=b - s, context=c, junction_pos_cm=0.0, junction_rot_deg=0.0,

@@ -7,7 +7,7 @@ import numpy as np
 from usdinbetween.interchange.bvh import read_bvh, write_bvh
 from usdinbetween.interchange.kinematics import clip_fk
 from usdinbetween.runtime.cli import main
-from usdinbetween.runtime.inbetween import Inbetweener, gap_notes, same_pose
+from usdinbetween.runtime.inbetween import Inbetweener, gap_notes, hold_weight
 
 
 def _walk():
@@ -27,11 +27,33 @@ def test_identical_keys_hold_the_pose():
     assert rep.holds == [(41, 69)]
     assert [(g.start, g.key) for g in rep.gaps] == [(10, 40), (71, 100)]
     assert "frames 41-69: between two identical keys, held" in rep.text()
-    # a key that differs by a little more than rounding is a transition, not a hold
-    moved = p.copy()
-    moved[70, 0, 0] += 0.5
-    assert not same_pose(r[40], p[40], r[70], moved[70], c.skeleton.parents)
-    assert same_pose(r[40], p[40], r[70], p[70] + 1e-4, c.skeleton.parents)
+    # the walk arrives at the held key standing still (the next gap is a hold: the key's velocity is
+    # zero), not at walking speed, stopping in one frame
+    hips = P[:, 0]
+    assert np.linalg.norm(hips[40] - hips[39]) < 1.0, np.linalg.norm(hips[40] - hips[39])   # cm/frame (walk: 4)
+
+
+def test_nearly_identical_keys_fade_into_the_model_continuously():
+    """0.4 mm held, 0.5 mm walked 62 cm off and back (a threshold, found by QA): now the fill
+    moves about as much as the keys differ near a hold, fading into the model's transition by
+    5 cm."""
+    c = _walk()
+    parents = c.skeleton.parents
+    r, p = c.rotations, c.positions
+    assert hold_weight(r[40], p[40], r[40], p[40], parents) == 1.0
+    shifted = lambda d: p[40] + np.array([d, 0.0, 0.0]) * (np.arange(len(p[40]))[:, None] == 0)
+    w = [hold_weight(r[40], p[40], r[40], shifted(d), parents) for d in (0.04, 0.06, 0.5, 2.0, 5.0)]
+    assert w[0] == 1.0 and 1.0 > w[1] > w[2] > w[3] > w[4] == 0.0, w
+    keys = np.zeros(c.num_frames, bool)
+    keys[[*range(10), 40, 70, 100]] = True
+    away = []
+    for d in (0.04, 0.06, 0.1):
+        rr, pp = r.copy(), p.copy()
+        rr[70], pp[70] = r[40], shifted(d)
+        f, _ = Inbetweener().fill(c.copy(rotations=rr, positions=pp, keys=keys))
+        _, P = clip_fk(f)
+        away.append(float(np.linalg.norm(P[41:70] - P[40][None], axis=-1).max()))
+    assert max(away) < 0.2, away                                # cm: about the keys' own difference
 
 
 def test_gap_notes_by_hand():

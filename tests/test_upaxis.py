@@ -19,10 +19,13 @@ TO_Z = np.array([np.cos(np.pi / 4), np.sin(np.pi / 4), 0.0, 0.0])
 def test_the_turn_by_hand():
     assert np.allclose(quat.rotate(upaxis.Z_UP_TO_Y_UP, [0.0, 0.0, 1.0]), [0, 1, 0])
     assert np.allclose(quat.rotate(upaxis.Z_UP_TO_Y_UP, [0.0, 1.0, 0.0]), [0, 0, -1])
-    up = np.array([[0, 0, 1.0]] * 3 + [[0, 1.0, 0]])         # 3 of 4 frames along +Z
+    up = np.array([[0, 0, 1.0]] * 3 + [[1.0, 0, 0]])         # 3 of 4 frames along +Z, one lying along +X
     assert upaxis.is_z_up(up)
     assert not upaxis.is_z_up(up[[0, 3, 3, 3]])
     assert not upaxis.is_z_up(-up)                              # upside down is motion, not a convention
+    # standing along +Y in 1 of 4 frames: Y up, however long the rest lies along +Z
+    assert not upaxis.is_z_up(np.array([[0, 0, 1.0]] * 3 + [[0, 1.0, 0]]))
+    assert upaxis.is_z_up(np.array([[0, 0, 1.0]] * 19 + [[0, 1.0, 0]]))   # 1 in 20 frames: not enough to say
 
 
 def test_a_skeleton_turned_as_a_whole_is_found_with_its_scale():
@@ -94,3 +97,20 @@ def test_inbetweener_refuses_a_z_up_lafan1_clip():
     walk.source = "walk_z.bvh"
     with pytest.raises(InputError, match="walk_z.bvh: LaFAN1's skeleton, but the character stands along"):
         Inbetweener().fill(walk)
+
+
+def test_a_y_up_clip_lying_towards_plus_z_stays_y_up():
+    """Lying prone with the head towards +Z for 80 % of a Y-up clip, then standing up: it is
+    not a Z-up clip (it was taken for one, found by QA); Z-up capture is still found."""
+    from usdinbetween.interchange import quat
+    from usdinbetween.interchange.bvh import read_bvh
+    from usdinbetween.interchange.upaxis import Z_UP_TO_Y_UP, clip_up_rotation, turn_clip
+    walk = read_bvh("samples/walk_lafan1.bvh").slice(0, 100)
+    lie = quat.from_angle_axis(np.radians(90.0), np.array([1.0, 0.0, 0.0]))     # head from +Y to +Z
+    lying = turn_clip(walk, lie)
+    rot = np.concatenate([lying.rotations[:80], walk.rotations[80:]])
+    pos = np.concatenate([lying.positions[:80], walk.positions[80:]])
+    clip = walk.copy(rotations=rot, positions=pos)
+    assert clip_up_rotation(clip, 0, walk.skeleton.index("Head")) is None
+    z_up = turn_clip(walk, quat.inv(Z_UP_TO_Y_UP))
+    assert clip_up_rotation(z_up, 0, walk.skeleton.index("Head")) is not None
