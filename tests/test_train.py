@@ -118,6 +118,38 @@ def test_interrupted_run_saves_and_resumes_with_clean_metrics(dataset, tmp_path,
     assert its == [2, 4, 6, 8]
 
 
+def test_ctrl_c_during_an_iteration_resumes_exactly(dataset, tmp_path, monkeypatch):
+    """A real Ctrl-C (SIGINT) arriving while an iteration runs: the loop finishes that
+    iteration and saves its whole state; the resumed run ends with the weights of an
+    uninterrupted one, to the bit. The checkpoint used to be saved mid-iteration, its random
+    states already moved on: 0.02 off after 30 iterations (found by QA)."""
+    import os
+    import signal
+    args = ("--iterations", "8", "--ckpt-minutes", "100", "--batch", "4", "--hidden", "32")
+    assert train(dataset, tmp_path / "straight", *args) == 0
+    real = loop.Trainer.train_step
+
+    def step(self):
+        out = real(self)
+        if self.it == 4:
+            os.kill(os.getpid(), signal.SIGINT)        # arrives before the iteration is booked
+        return out
+
+    monkeypatch.setattr(loop.Trainer, "train_step", step)
+    with pytest.raises(KeyboardInterrupt):
+        train(dataset, tmp_path / "cut", *args)
+    ck = loop.load_checkpoint(tmp_path / "cut" / "checkpoint.pt")
+    assert ck["it"] == 5 and ck["run_avg"]
+    monkeypatch.setattr(loop.Trainer, "train_step", real)
+    assert train(dataset, tmp_path / "cut", *args) == 0
+    a = loop.load_checkpoint(tmp_path / "straight" / "checkpoint.pt")
+    b = loop.load_checkpoint(tmp_path / "cut" / "checkpoint.pt")
+    assert a["it"] == b["it"] == 8
+    for part in ("generator", "critics"):
+        for k, v in a[part].items():
+            assert torch.equal(v, b[part][k]), (part, k)
+
+
 @pytest.mark.parametrize("args, match", [
     (["--batch", "0"], "--batch must be at least 1"),
     (["--hidden", "0"], "--hidden must be at least 1"),

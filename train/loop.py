@@ -14,8 +14,10 @@ import argparse
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -353,7 +355,8 @@ class Trainer:
                 "config": asdict(self.cfg), "loss_scale": self.loss_scale, "crit_scale": self.crit_scale,
                 "elapsed": self.elapsed, "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
                 "feature_layout": FEATURE_LAYOUT_VERSION, "git": git_revision(),
-                "model_config": self.gen.cfg.to_dict(), "n_windows": self.n_windows}
+                "model_config": self.gen.cfg.to_dict(), "n_windows": self.n_windows,
+                "run_avg": dict(getattr(self, "run_avg", {}))}
 
     def restore(self, ck: dict, weights_only: bool = False) -> None:
         self.gen.load_state_dict(ck["generator"])
@@ -368,6 +371,7 @@ class Trainer:
         self.elapsed = ck.get("elapsed", 0.0)
         self.rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
+        self.run_avg = dict(ck.get("run_avg", {}))   # the logged running means go on where they were
 
     def init_weights(self, path) -> None:
         """Start from another run's generator weights (a checkpoint, or an exported ONNX
@@ -568,7 +572,9 @@ class Trainer:
         self.keep_its = {int(x) for x in str(cfg.keep_at).split(",") if x.strip()}
         bar = Progress(total, "train", enabled=self.rank == 0 and sys.stderr.isatty())
         bar.n = self.it
-        run_avg = {}
+        if not hasattr(self, "run_avg"):
+            self.run_avg = {}
+        run_avg = self.run_avg
         self.log(f"generator {param_count(self.gen) / 1e6:.2f} M parameters, LSTM {self.gen.cfg.hidden}; "
                  f"{self.n_windows} windows; device {self.device}; world {self.world}; from iteration {self.it}")
         if self.rank == 0 and metrics.exists():
@@ -587,6 +593,10 @@ class Trainer:
             self.log(f"stopped at iteration {self.it}, {self.elapsed / 60:.1f} min of training; checkpoint {ck_path}")
 
     def _loop(self, cfg, ck_path, metrics, total, budget, t_start, elapsed0, last_ck, bar, run_avg) -> None:
+        with _signals_between_iterations() as stop:
+            self._iterations(cfg, ck_path, metrics, total, budget, t_start, elapsed0, last_ck, bar, run_avg, stop)
+
+    def _iterations(self, cfg, ck_path, metrics, total, budget, t_start, elapsed0, last_ck, bar, run_avg, stop) -> None:
         while self.it < total:
             self.apply_lr()
             log, _, _ = self.train_step()
@@ -620,6 +630,36 @@ class Trainer:
                         self.log(f"(curve plot skipped: {e})")
             if done:
                 break
+            if stop:   # Ctrl-C / SIGTERM arrived during this iteration: stop after it, with its state
+                raise KeyboardInterrupt if stop[0] == signal.SIGINT else fileio.Terminated()
+
+
+class _signals_between_iterations:
+    """Ctrl-C and SIGTERM during an iteration stop the loop after it, so the checkpoint
+    saved then is a whole iteration's (weights, optimisers and random states agree: a
+    resumed run goes on exactly as an uninterrupted one). Interrupted inside an iteration,
+    the random states had already moved on and the resumed run drifted (found by QA). A
+    second signal stops at once."""
+
+    def __enter__(self):
+        self.stop, self.old = [], {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.old[sig] = signal.getsignal(sig)
+                signal.signal(sig, self._note)
+        return self.stop
+
+    def _note(self, signum, frame):
+        if self.stop:                         # the second one: now
+            self.__exit__(None, None, None)
+            raise KeyboardInterrupt if signum == signal.SIGINT else fileio.Terminated()
+        self.stop.append(signum)
+
+    def __exit__(self, *exc):
+        for sig, h in self.old.items():
+            signal.signal(sig, h if h is not None else signal.SIG_DFL)
+        self.old = {}
+        return False
 
 
 def _truncate_metrics(path: Path, it: int) -> None:
