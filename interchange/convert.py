@@ -32,9 +32,10 @@ def to_rig(clip: Clip, rig: str | None, fps: float | None = None) -> tuple[Clip,
         return resample(rm.to_lafan1(clip), fps), rm
     if on_lafan:
         raise UsdInbetweenError(f"{clip.source}: carrying a LaFAN1 clip onto rig {rig!r} needs that rig's skeleton; "
-                                "pass a file on that rig as the template")
+                                "pass a file on that rig with --template FILE")
     rm = RigMap.build(clip.skeleton, rig, calibration_pose=clip.rotations[0], source_name=clip.source)
-    return rm.to_lafan1(clip), rm
+    fps = LAFAN1_FPS if fps is None else fps     # onto LaFAN1 at its rate, as without a preset (it kept the source's)
+    return resample(rm.to_lafan1(clip), fps), rm
 
 
 def _joint_steps(clip: Clip) -> np.ndarray:
@@ -88,13 +89,14 @@ class DatasetSummary:
     files: int = 0
     frames: int = 0
     skipped: list[tuple[str, str]] = field(default_factory=list)
-    dropped_first: int = 0        # files whose leading reference-pose frame (and the blend out of it) was dropped
+    dropped_first: int = 0        # files whose leading reference-pose frame was dropped
+    dropped_blend: int = 0        # ... of them, those whose blend out of it was dropped too
 
     def text(self) -> str:
         s = f"converted {self.files} files, {self.frames} frames"
         if self.dropped_first:
-            s += (f" ({self.dropped_first} files started with a reference pose (T-pose) frame, dropped with the"
-                  " blend out of it)")
+            s += (f" ({self.dropped_first} files started with a reference pose (T-pose) frame, dropped"
+                  + (f"; {self.dropped_blend} of them with the blend out of it" if self.dropped_blend else "") + ")")
         if self.skipped:
             s += f"; skipped {len(self.skipped)}:\n" + "\n".join(f"  {p}: {why}" for p, why in self.skipped)
         return s
@@ -103,9 +105,10 @@ class DatasetSummary:
 def _members(src: Path):
     """(relative path, loader) for every BVH in a folder tree or in .tar.xz archives."""
     items = []
-    archives = [src] if src.is_file() else sorted(src.rglob("*.tar.xz"))
-    if src.is_dir():
-        for p in sorted(src.rglob("*.bvh")):
+    archives = [src] if src.is_file() else sorted(q for q in src.rglob("*") if q.name.lower().endswith(
+        (".tar.xz", ".tar", ".tar.gz", ".tgz")) and q.is_file())
+    if src.is_dir():   # .bvh in any case (a .BVH was skipped without a word)
+        for p in sorted(q for q in src.rglob("*") if q.suffix.lower() == ".bvh" and q.is_file()):
             items.append((str(p.relative_to(src)), ("file", str(p), None)))
     for a in archives:
         if not str(a).endswith((".tar.xz", ".tar", ".tar.gz", ".tgz")):
@@ -125,20 +128,20 @@ def _convert_one(args):
         else:
             clip = read_bvh(f"{where}:{rel}", text=texts)
         n = 0 if keep_first else leading_reference_frames(clip)
-        dropped = n > 0
+        dropped = n
         if dropped:
             clip = clip.copy(rotations=clip.rotations[n:], positions=clip.positions[n:], keys=clip.keys[n:])
         out, _ = to_rig(clip, rig)
         dst = Path(out_dir) / Path(rel).with_suffix(".bvh")
         if kind == "file" and dst.exists() and dst.resolve() == Path(where).resolve():
-            return rel, 0, f"{dst}: the output would overwrite this input file; choose another output folder", False
+            return rel, 0, f"{dst}: the output would overwrite this input file; choose another output folder", 0
         dst.parent.mkdir(parents=True, exist_ok=True)
         write_bvh(out, dst)
         return rel, out.num_frames, None, dropped
     except UsdInbetweenError as e:
-        return rel, 0, str(e), False
+        return rel, 0, str(e), 0
     except Exception as e:  # a bad file must not stop a dataset run; it is reported
-        return rel, 0, f"{type(e).__name__}: {e}", False
+        return rel, 0, f"{type(e).__name__}: {e}", 0
 
 
 def _jobs(items, out_dir, rig, keep_first=False):
@@ -187,6 +190,7 @@ def convert_dataset(src, out_dir, rig: str | None = "lafan1", workers: int | Non
             else:
                 summary.files += 1
                 summary.frames += frames
-                summary.dropped_first += dropped
+                summary.dropped_first += dropped > 0
+                summary.dropped_blend += dropped > 1
             bar.update(1)
     return summary

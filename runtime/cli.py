@@ -309,10 +309,30 @@ def cmd_convert(a) -> int:
     if fps is not None and not (fps > 0 and fps < float("inf")):
         from usdinbetween.interchange.errors import InputError
         raise InputError(f"{a.input}: --fps {fps} is not a positive frame rate")
-    out, rm = to_rig(clip, a.rig, fps=fps if fps is not None else clip.fps)   # the source's own rate unless told
-    _write(out, a.output)
-    print(f"{a.input} -> {a.output}: {out.num_frames} frames on {out.skeleton.name}"
-          + (f" (rig map {rm.preset}, scale {rm.scale:.3f})" if rm else ""))
+    rate = fps if fps is not None else clip.fps               # the source's own rate unless told
+    template = getattr(a, "template", None)
+    if not template:
+        out, rm = to_rig(clip, a.rig, fps=rate)
+        _write(out, a.output)
+        print(f"{a.input} -> {a.output}: {out.num_frames} frames on {out.skeleton.name}"
+              + (f" (rig map {rm.preset}, scale {rm.scale:.3f})" if rm else ""))
+        return 0
+    # onto the template's rig: the clip onto LaFAN1 (its own map), then LaFAN1 onto the template's
+    from usdinbetween.interchange import formats
+    from usdinbetween.interchange.rigmap import RigMap
+    from usdinbetween.interchange.skeleton import lafan1_clip_mismatch
+    check_not_input(a.output, template)
+    source_rig = a.rig if a.rig not in ("lafan1", "auto") or lafan1_clip_mismatch(clip) is not None else None
+    lafan, rm = to_rig(clip, None if source_rig in (None, "lafan1", "auto") else source_rig, fps=rate)
+    tpath, tclip = _read_spec(template)
+    rmt = RigMap.build(tclip.skeleton, None, calibration_pose=tclip.rotations[0], source_name=tpath)
+    out = rmt.from_lafan1(lafan, like=tclip)
+    out.keys[:] = True
+    out.name, out.source = clip.name or Path(a.input).stem, str(a.input)
+    same = formats.family(tpath) == formats.family(a.output) and formats.family(tpath) in ("usd", "gltf")
+    _write(out, a.output, **({"template": tpath, "animation_name": out.name} if same else {}))
+    print(f"{a.input} -> {a.output}: {out.num_frames} frames on {tpath}'s rig {tclip.skeleton.name!r}"
+          f" (rig map {rmt.preset})")
     return 0
 
 
@@ -467,7 +487,10 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("convert", help="carry a clip onto LaFAN1 (or another rig) and write it")
     c.add_argument("input")
     c.add_argument("output")
-    c.add_argument("--rig", default="lafan1", help="lafan1 (default), a preset name, or a JSON map")
+    c.add_argument("--rig", default="lafan1", help="the input's rig map: lafan1 / detected (default), a preset name, "
+                   "or a JSON map")
+    c.add_argument("--template", default=None, metavar="FILE",
+                   help="carry the clip onto this file's rig (USD / glTF: written into a copy of it) instead of LaFAN1")
     c.add_argument("--animation", default=None, help="the animation to convert (see `usdinbetween info`)")
     c.add_argument("--fps", type=float, default=None, help="resample to this frame rate (default: the source's own)")
     c.set_defaults(func=cmd_convert)

@@ -63,7 +63,8 @@ def test_dataset_conversion_drops_the_tpose_and_never_writes_into_its_input(tmp_
     assert "inside the input folder" in capsys.readouterr().err   # the next run would convert its own output
     assert not (src / "converted").exists()
     assert main(["convert-dataset", str(src), str(tmp_path / "out"), "--workers", "1"]) == 0
-    assert "1 files started with a reference pose" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert "1 files started with a reference pose" in said and "blend" not in said      # only the T-pose went
     assert read_bvh(tmp_path / "out" / "01_01.bvh").num_frames == c.num_frames
     assert main(["convert-dataset", str(src), str(tmp_path / "keep"), "--workers", "1", "--keep-first-frame"]) == 0
     assert read_bvh(tmp_path / "keep" / "01_01.bvh").num_frames == c.num_frames + 1
@@ -82,3 +83,51 @@ def test_transition_on_an_engine_rig_with_alignment(tmp_path, capsys):
     clip = formats.read_clip(out, animation=next(n for n in names if "_to_" in n))
     hips = clip_fk(clip)[1][:, 0]
     assert np.linalg.norm(np.diff(hips, axis=0), axis=-1).max() < 30.0          # cm per frame: no jump at the joins
+
+
+def test_convert_onto_another_rig_with_a_template(tmp_path, capsys):
+    """A LaFAN1 clip onto the UE5-style sample's rig (it could not be done: the message asked
+    for a template that no option took, found by QA): the walk comes back onto LaFAN1 from
+    the written glTF, and its hips travel as the walk's do, scaled by the rigs' legs."""
+    from usdinbetween.interchange import formats
+    from usdinbetween.interchange.kinematics import clip_fk
+    from usdinbetween.interchange.rigmap import RigMap
+    out = tmp_path / "walk_on_ue.glb"
+    assert main(["convert", "samples/walk_lafan1.bvh", str(out), "--template", "samples/stage.glb"]) == 0, \
+        capsys.readouterr().err
+    names, _ = formats.list_animations(out)
+    assert "walk_lafan1" in names and len(names) == 2           # beside the template's own animation
+    on_ue = formats.read_clip(str(out), animation="walk_lafan1")
+    walk = read_bvh("samples/walk_lafan1.bvh")
+    assert on_ue.num_frames == walk.num_frames and on_ue.fps == walk.fps
+    rm = RigMap.build(on_ue.skeleton, calibration_pose=on_ue.rotations[0])
+    back = rm.to_lafan1(on_ue)
+    _, pw = clip_fk(walk)
+    _, pb = clip_fk(back)
+    assert np.abs(pb - pw).max() < 1.0                          # cm
+    _, pu = clip_fk(on_ue)
+    hips = on_ue.skeleton.names.index("pelvis")
+    travel_ue = np.linalg.norm(pu[-1, hips, [0, 2]] - pu[0, hips, [0, 2]])
+    travel = np.linalg.norm(pw[-1, 0, [0, 2]] - pw[0, 0, [0, 2]])
+    assert abs(travel_ue * rm.scale - travel) < 0.01 * travel
+
+
+def test_a_named_preset_still_converts_at_lafan1_rate_and_upper_case_bvh_counts(tmp_path, capsys):
+    """With --rig PRESET, `convert --fps` and convert-dataset's 30 fps were ignored (a 25 fps
+    UE clip stayed 25 fps); a .BVH file in a folder was skipped without a word (found by QA)."""
+    from usdinbetween.interchange import formats
+    from usdinbetween.interchange.resample import resample
+    ue = formats.read_clip("samples/stage.usda")
+    ue25 = resample(ue.copy(keys=np.ones(ue.num_frames, bool)), 25.0)
+    src = tmp_path / "src"
+    src.mkdir()
+    write_bvh(ue25, src / "UE_RUN.BVH")
+    out = tmp_path / "one.bvh"
+    assert main(["convert", str(src / "UE_RUN.BVH"), str(out), "--rig", "ue5", "--fps", "30"]) == 0
+    assert read_bvh(out).fps == 30.0
+    assert main(["convert", str(src / "UE_RUN.BVH"), str(tmp_path / "keep.bvh"), "--rig", "ue5"]) == 0
+    assert read_bvh(tmp_path / "keep.bvh").fps == 25.0                   # the source's rate unless told
+    assert main(["convert-dataset", str(src), str(tmp_path / "ds"), "--rig", "ue5", "--workers", "1"]) == 0
+    assert "converted 1 files" in capsys.readouterr().out
+    conv = read_bvh(tmp_path / "ds" / "UE_RUN.bvh")
+    assert conv.fps == 30.0 and abs(conv.num_frames - round((ue25.num_frames - 1) * 30 / 25) - 1) <= 1
