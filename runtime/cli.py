@@ -42,6 +42,8 @@ def parse_keys(spec: str, n_frames: int, where: str):
     from usdinbetween.interchange.errors import InputError
     keys = np.zeros(n_frames, dtype=bool)
     spec = spec.strip()
+    if not spec:
+        raise InputError(f"{where}: --keys is empty; give a stride (30) or frames (0-9,40,70)")
     try:
         if spec.isdigit():
             stride = int(spec)
@@ -169,7 +171,7 @@ def cmd_fill(a) -> int:
     out_path = Path(a.output) if a.output else _default_out(a.file)
     check_not_input(out_path, a.file)
     clip = _read_input(a)
-    if a.keys:
+    if a.keys is not None:
         clip.keys = parse_keys(a.keys, clip.num_frames, a.file)
     gaps = gaps_of(clip.keys)
     if not gaps and clip.keys.all():
@@ -229,6 +231,7 @@ def cmd_transition(a) -> int:
     check_not_input(out_path, pa, pb)
     if A.skeleton.names != B.skeleton.names:
         raise InputError(f"{pb}: its skeleton differs from {pa}'s; both clips must be on the same rig")
+    _check_same_bones(A.skeleton, B.skeleton, pa, pb)
     if abs(A.fps - B.fps) > 1e-6 * A.fps:   # B joins A at A's rate
         B = resample(B, A.fps)
     n = a.frames
@@ -247,6 +250,26 @@ def cmd_transition(a) -> int:
     _write(out, out_path, **kw)
     print(f"{pa} + {n} frames + {pb} -> {out_path} ({out.num_frames} frames, {time.time() - t0:.2f} s)")
     return 0
+
+
+def _check_same_bones(a, b, pa, pb) -> None:
+    """Same joint names but other units or axes (one clip Z up in metres, the other Y up in
+    cm) were taken for one rig and refused later as a wrong rig map (found by QA)."""
+    import numpy as np
+    from usdinbetween.interchange.errors import InputError
+    oa, ob = np.asarray(a.offsets[1:], float), np.asarray(b.offsets[1:], float)
+    la, lb = np.linalg.norm(oa, axis=1), np.linalg.norm(ob, axis=1)
+    m = (la > 1e-6 * la.max()) & (lb > 1e-6 * lb.max())
+    if not m.any():
+        return
+    ratio = float(np.median(lb[m] / la[m]))
+    if abs(ratio - 1.0) > 0.02:
+        raise InputError(f"{pb}: its bones are {ratio:.3g}x as long as {pa}'s (other units?); convert both clips to "
+                         "the same units first (usdinbetween convert)")
+    cos = np.sum(oa[m] * ob[m], axis=1) / (la[m] * lb[m])
+    if float(np.median(cos)) < 0.98:
+        raise InputError(f"{pb}: its bones point other ways than {pa}'s (another up axis or joint axes?); both clips "
+                         "must be on the same rig, as exported by one tool")
 
 
 def transition_clip(A, B, n: int, inbetweener, rig_map=None, align: bool = True, name: str = "", source: str = "",

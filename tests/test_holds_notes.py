@@ -91,3 +91,17 @@ def test_bad_options_are_one_line(capsys):
         assert rc == 2 and len(err.splitlines()) == 1 and "usage:" not in err, (argv, err)
     main(["fill", "samples/walk_lafan1.bvh", "--keys", "0"])
     assert "a stride is at least 1" in capsys.readouterr().err
+
+
+def test_empty_keys_and_a_transition_between_units_are_one_line(tmp_path, capsys):
+    from usdinbetween.interchange.bvh import write_bvh
+    assert main(["fill", "samples/walk_lafan1.bvh", "--keys", "", "-o", str(tmp_path / "o.bvh")]) == 2
+    assert "--keys is empty" in capsys.readouterr().err
+    walk = _walk()
+    metres = walk.copy(skeleton=walk.skeleton.copy(offsets=walk.skeleton.offsets / 100.0), positions=walk.positions / 100.0)
+    write_bvh(walk.slice(0, 40), tmp_path / "a.bvh")
+    write_bvh(metres.slice(100, 140), tmp_path / "b.bvh")
+    assert main(["transition", str(tmp_path / "a.bvh"), str(tmp_path / "b.bvh"), "--frames", "10",
+                 "-o", str(tmp_path / "t.bvh")]) == 2
+    err = capsys.readouterr().err
+    assert "0.01x as long" in err and not (tmp_path / "t.bvh").exists(), err

@@ -315,3 +315,18 @@ def test_mirroring_is_the_reflected_motion(real_dataset):
     # contacts [LeftFoot, LeftToe, RightFoot, RightToe]: in the mirror each foot's is the other one's
     assert torch.equal(mc[..., 0], con[..., 2]) and torch.equal(mc[..., 1], con[..., 3])
     assert torch.equal(mc[..., 2], con[..., 0]) and torch.equal(mc[..., 3], con[..., 1])
+
+
+def test_training_on_a_users_own_folder(dataset, tmp_path):
+    """`--split folder-train`: every clip of the folder trains, whatever its name (a user's
+    own data had no way in: `folder` is test-only and the named splits want their naming,
+    found by QA); bench on other clips with `--split folder --stats-split folder-train`."""
+    import shutil
+    own = tmp_path / "own"
+    own.mkdir()
+    for i, f in enumerate(sorted(dataset.glob("*.bvh"))):
+        shutil.copy(f, own / f"studio_take_{i}.bvh")
+    assert loop.main(["--data", str(own), "--split", "folder-train", "--run", str(tmp_path / "r"), "--cache",
+                      str(tmp_path / "cache"), "--hidden", "32", "--iterations", "2", "--threads", "1"]) == 0
+    ck = loop.load_checkpoint(tmp_path / "r" / "checkpoint.pt")
+    assert ck["it"] == 2 and ck["n_windows"] > 0

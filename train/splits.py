@@ -12,6 +12,8 @@
   (``cmu-train``) subjects 1, 2, 3, 5, 7, 8, 10, 11 and 13.
 - ``"folder"``: every file of the folder is a test file (a user's own clips); the benchmark
   takes the L2P statistics from a named training split (``--stats-split``, ``--stats-data``).
+- ``"folder-train"``: every file of the folder is a training file (a user's own clips to
+  train or fine-tune on, whatever their names; benchmark on other clips with ``"folder"``).
 - ``"bandai+cmu"``: both data sets in one folder tree; each file follows the rule whose naming
   it matches (Bandai train + ``cmu-train`` for training; the test part holds both test sets).
 
@@ -78,10 +80,14 @@ def _folder_part(stem: str) -> str:
     return "test"
 
 
+def _folder_train_part(stem: str) -> str:
+    return "train"
+
+
 # "folder": every file is a test file (a user's own clips; the benchmark takes its L2P
 # statistics from another, named training split)
 SPLITS = {"lafan1": _lafan1_part, "bandai": _bandai_part, "cmu": _cmu_part, "bandai+cmu": _bandai_cmu_part,
-          "folder": _folder_part}
+          "folder": _folder_part, "folder-train": _folder_train_part}
 
 # Window length and stride of each part (official LaFAN1 extraction).
 WINDOWS = {"train": (50, 20), "test": (65, 40)}
@@ -137,7 +143,8 @@ def split_files(data_dir, split: str, part: str) -> list[Path]:
                 "bandai": "dataset-N_<content>_<style>_<id>.bvh; test = dataset-2 'youthful' and dataset-1 'normal'",
                 "cmu": "SS_TT.bvh (subject_take); test = subjects 6, 9, 12, 14; train = 1, 2, 3, 5, 7, 8, 10, 11, 13",
                 "bandai+cmu": "the Bandai or the CMU naming",
-                "folder": "every file is a test file; statistics come from --stats-split"}[split]
+                "folder": "every file is a test file; statistics come from --stats-split",
+                "folder-train": "every file is a training file: benchmark other clips with --split folder"}[split]
         raise InputError(
             f"{data_dir}: split {split!r} selects no {part} file among {len(files)} BVH files "
             f"({unknown} do not follow its naming: {hint})")
