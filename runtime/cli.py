@@ -90,58 +90,10 @@ def _to_lafan(clip, rig_map, where):
     return rm.to_lafan1(clip), rm
 
 
-def _ancestors(parents, j):
-    while parents[j] >= 0:
-        j = parents[j]
-        yield j
-
-
 def _back(filled, rm, original):
-    """The filled LaFAN1 clip on the original rig: key frames are copied from the input
-    unchanged; joints the rig map does not drive (fingers, twist bones, ...) are slerped
-    between the surrounding keys instead of holding their reference pose."""
-    import numpy as np
-    from usdinbetween.interchange import quat
-    if rm is None:
-        out = filled.copy()
-    else:
-        out = rm.from_lafan1(filled, like=original)
-        out.meta = {**original.meta, **filled.meta}
-        out.name, out.source = original.name, original.source
-        mapped = {j for j in rm.mapping.values() if j is not None} | {rm.mapping["Hips"]}
-        # only joints with no mapped joint below them: slerping one inside a mapped chain
-        # (UE5 spine_02/04, neck_02) would move everything the model placed above it
-        par = original.skeleton.parents
-        above = {int(a) for m in mapped for a in _ancestors(par, m)}
-        extra = [j for j in range(len(original.skeleton)) if j not in mapped and j not in above]
-        kidx = np.flatnonzero(original.keys)
-        if extra and len(kidx) > 1:
-            for a, b in zip(kidx[:-1], kidx[1:]):
-                if b - a > 1:
-                    t = (np.arange(a + 1, b) - a) / (b - a)
-                    out.rotations[a + 1:b][:, extra] = quat.slerp(original.rotations[a, extra][None], original.rotations[b, extra][None],
-                                                                  t[:, None])
-        hips = rm.mapping["Hips"]
-        if par[hips] >= 0:  # a root-motion bone above the hips travels with the character, not in jumps at the keys
-            from usdinbetween.interchange.rootmotion import follow_between_keys
-            q = rm.up_rotation(original)
-            up = np.array([0.0, 1.0, 0.0]) if q is None else quat.inv_rotate(q, np.array([0.0, 1.0, 0.0]))
-            out.rotations, out.positions = follow_between_keys(out.rotations, out.positions, original.rotations,
-                                                               original.positions, original.keys, par, hips, up)
-        # IK targets beside the body (UE ik_foot_l, ik_hand_gun, ...) keep sitting on the joint they copy
-        from usdinbetween.interchange.iktargets import find_targets, follow_targets
-        if len(kidx):
-            targets = find_targets(original.rotations[kidx], original.positions[kidx], par, hips, mapped)
-            out.rotations, out.positions = follow_targets(out.rotations, out.positions, original.rotations,
-                                                          original.positions, original.keys, par, targets)
-    k = original.keys
-    out.rotations[k] = original.rotations[k]
-    out.positions[k] = original.positions[k]
-    out.keys = k.copy()
-    if rm is not None:  # never a silently broken output (a wrong map, joints that cannot follow)
-        from usdinbetween.interchange.rigmap import check_output
-        check_output(rm, out, filled, where=original.source or "output")
-    return out
+    """The filled LaFAN1 clip on the original rig (:func:`interchange.rigmap.carryback.onto_rig`)."""
+    from usdinbetween.interchange.rigmap.carryback import onto_rig
+    return onto_rig(filled, rm, original)
 
 
 def _read_input(a):

@@ -1,0 +1,28 @@
+"""The README's Python API block runs as written on the shipped sample, and gives the
+command line's fill: the API path carries the fill back with onto_rig, as the command
+line does (RigMap.from_lafan1 alone left a root-motion joint at frame 0 and the IK bones
+behind; a user following the README got less than the command line)."""
+import re
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from usdinbetween.interchange import formats
+from usdinbetween.interchange.kinematics import clip_fk
+from usdinbetween.runtime.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_the_python_api_block_runs_and_matches_the_command_line(tmp_path, monkeypatch):
+    text = (REPO / "README.md").read_text()
+    section = text[text.index("## Python API"):]
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    shutil.copy(REPO / "samples" / "stage.usda", tmp_path / "stage.usda")
+    monkeypatch.chdir(tmp_path)
+    exec(compile(code, "README Python API", "exec"), {})
+    assert main(["stage.usda", "-o", "cli.usda"]) == 0
+    _, api = clip_fk(formats.read_clip("stage.inbetween.usda"))
+    _, cli = clip_fk(formats.read_clip("cli.usda"))
+    assert np.abs(api - cli).max() < 1e-3
