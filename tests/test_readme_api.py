@@ -1,7 +1,6 @@
-"""The README's Python API block runs as written on the shipped sample, and gives the
-command line's fill: the API path carries the fill back with onto_rig, as the command
-line does (RigMap.from_lafan1 alone left a root-motion joint at frame 0 and the IK bones
-behind; a user following the README got less than the command line)."""
+"""The README's Python API block runs as written on the shipped sample and gives the
+command line's fill to 1e-3 cm (it carries the fill back with onto_rig, as the command line
+does; the root-motion and IK-bone parts of that are tested in test_rootmotion.py)."""
 import re
 import shutil
 from pathlib import Path
