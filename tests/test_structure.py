@@ -457,3 +457,17 @@ def test_a_crouched_rest_pose_does_not_shift_the_legs():
         for part, name in (("UpLeg", "UpLeg"), ("Leg", "Leg"), ("Foot", "Foot"), ("Toe", "ToeBase")):
             assert names[rm.mapping[side + part]].endswith(side + name), (side + part, names[rm.mapping[side + part]])
     assert any("structure unsure" in n for n in rm.notes)
+
+
+def test_the_head_of_a_face_rig_is_not_calibrated_towards_its_face_root():
+    """CC's head has one child, its face root a little up and 5 cm forward; taken for the
+    head's bone it turned the head 79 deg (found by review). On LaFAN1 the rest T-pose's head
+    stands like the neck, upright."""
+    from usdinbetween.interchange.clip import Clip
+    sk, expected = rigs.character_creator_rig(np.random.default_rng(5))
+    rm = RigMap.build(sk)
+    rest = Clip(sk, sk.rest_rotations[None], sk.offsets[None], fps=30)
+    on = rm.to_lafan1(rest)
+    g, p = fk(on.rotations, on.positions, on.skeleton.parents)
+    head, neck = on.skeleton.index("Head"), on.skeleton.index("Neck")
+    assert np.degrees(quat.angle(g[0, head], g[0, neck])) < 15.0

@@ -9,6 +9,8 @@ with no mapped bone keep their local rotation relative to the parent.
 """
 from __future__ import annotations
 
+import re
+
 import numpy as np
 
 from .. import quat
@@ -72,7 +74,10 @@ def body_frame(gpos: np.ndarray, hips: int, head: int, left_hip: int, right_hip:
     return quat.inv(body)
 
 
-def _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forward=None) -> np.ndarray:
+_END_MARKER = re.compile(r"(end|nub|top|tip|site)$", re.I)
+
+
+def _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forward=None, names=None) -> np.ndarray:
     """The bone direction, in its own axes, of a joint that ends a chain of the map (hand,
     head, toe): its End Site; else its one child joint (Mixamo's ToeBase > Toe_End, Head >
     HeadTop_End); else, where the bone into it runs along one of its parent's axes (the
@@ -85,10 +90,17 @@ def _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forw
     if ends:
         return np.asarray(ends[0], float)
     kids = [c for c in range(len(parents)) if parents[c] == j]
-    if len(kids) == 1 and np.linalg.norm(offsets[kids[0]]) > 1e-6:
-        return np.asarray(offsets[kids[0]], float)
     off = np.asarray(offsets[j], float)
     n = np.linalg.norm(off)
+    if len(kids) == 1 and np.linalg.norm(offsets[kids[0]]) > 1e-6:
+        # the one child continues the bone only if it is an end marker or runs on in line with
+        # the bone into the joint (within 45 deg): CC's head has one child, its face root 5 cm
+        # forward, and the head came out 79 deg off (found by review)
+        child = np.asarray(offsets[kids[0]], float)
+        incoming = quat.inv_rotate(local_rot[j], off) if n > 1e-9 else child
+        cos = float(np.dot(child, incoming) / (np.linalg.norm(child) * max(np.linalg.norm(incoming), 1e-12)))
+        if (names is not None and _END_MARKER.search(names[kids[0]])) or cos > np.cos(np.radians(45.0)):
+            return child
     if n > 1e-9 and np.abs(off).max() / n > np.cos(np.radians(5.0)):
         return off
     if lafan.endswith("Toe") and forward is not None:
@@ -97,7 +109,7 @@ def _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forw
 
 
 def bone_directions(offsets: np.ndarray, parents, local_rot: np.ndarray, mapping: dict, end_sites: dict,
-                    forward=None) -> dict[int, np.ndarray]:
+                    forward=None, names=None) -> dict[int, np.ndarray]:
     """For each mapped source joint, the direction (in its own local frame) of the bone
     to the source joint mapped to its chain child; for a leaf of the map
     :func:`_leaf_direction` (``forward``: the body's forward in the world, for toes).
@@ -114,22 +126,24 @@ def bone_directions(offsets: np.ndarray, parents, local_rot: np.ndarray, mapping
         if child is not None:
             v = quat.inv_rotate(grot[j], gpos[mapping[child]] - gpos[j])
         else:
-            v = _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forward)
+            v = _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forward, names)
         n = np.linalg.norm(v)
         if n > 1e-9:
             out[j] = v / n
     return out
 
 
-def reference_globals(offsets, parents, local_rot, mapping: dict, end_sites=None) -> np.ndarray:
+def reference_globals(offsets, parents, local_rot, mapping: dict, end_sites=None, names=None) -> np.ndarray:
     """Global rotations of a rig in the canonical T-pose, starting from the pose
-    ``local_rot`` (J, 4). ``mapping``: LaFAN1 joint name -> rig joint index (or None)."""
+    ``local_rot`` (J, 4). ``mapping``: LaFAN1 joint name -> rig joint index (or None);
+    ``names``: the rig's joint names (end markers among chain ends' children)."""
     end_sites = end_sites or {}
     parents = np.asarray(parents)
     local_rot = quat.normalize(np.asarray(local_rot, float))
     grot, gpos = fk(local_rot, offsets, parents)
     w = body_frame(gpos, mapping["Hips"], mapping["Head"], mapping["LeftUpLeg"], mapping["RightUpLeg"])
-    dirs = bone_directions(offsets, parents, local_rot, mapping, end_sites, forward=quat.inv_rotate(w, np.array(FWD)))
+    dirs = bone_directions(offsets, parents, local_rot, mapping, end_sites, forward=quat.inv_rotate(w, np.array(FWD)),
+                           names=names)
     inv_map = {v: k for k, v in mapping.items() if v is not None}
     out = np.empty_like(grot)
     for j in range(len(parents)):

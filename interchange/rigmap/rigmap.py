@@ -254,7 +254,7 @@ class RigMap:
         if pose is None:
             raise RigMapError(f"{where}: none of the rig's reference poses ({', '.join(n for _, n in candidates)}) is a standing pose "
                               "(legs pointing down); give a standing 'calibration_pose' in a JSON map, or convert a clip that starts standing")
-        self.source_ref = reference_globals(src.offsets, src.parents, pose, self.mapping, src.end_sites)
+        self.source_ref = reference_globals(src.offsets, src.parents, pose, self.mapping, src.end_sites, src.names)
         if self.structure is None:      # a map by names or given: the sides must be the body's
             self._check_sides(pose, where)
         _, sp = fk(pose, src.offsets, src.parents)
