@@ -43,7 +43,16 @@ from . import names as nm
 SIDES = ("Left", "Right")
 _TWISTY = re.compile(r"twist|roll|share|helper|adj|corr|bend2|\.0\d\d$|_\d\d$", re.I)
 _MARKER = re.compile(r"(end|nub|top|tip|_end|site)$", re.I)
-_FACE = re.compile(r"facial|face|jaw|eye|teeth|tongue|brow|lip|cheek|nose", re.I)
+_FACE_WORDS = {"facial", "face", "jaw", "eye", "eyes", "teeth", "tongue", "brow", "brows", "lip", "lips", "cheek",
+               "cheeks", "nose"}
+
+
+def _is_face(name: str) -> bool:
+    """A face rig's joint by a whole word of its name, namespace left out (CC_Base_FacialBone,
+    jaw, eye_l; not 'Philip:Neck', 'Brown_Neck')."""
+    base = re.split(r"[:|]", name)[-1]
+    words = re.findall(r"[A-Z]?[a-z]+|[A-Z]+(?![a-z])", base)
+    return any(w.lower() in _FACE_WORDS for w in words)
 
 
 @dataclass
@@ -308,7 +317,7 @@ def _parse_head(rig: _Rig, start, leg, up):
         prev = rig.P[K[-1]] - rig.P[rig.parents[K[-1]]]
         if _angle_deg(rig.P[c] - rig.P[K[-1]], prev if np.linalg.norm(prev) > 1e-6 else up) > 60.0:
             break  # a face root / jaw / eye turning forward: the neck chain ends here
-        if _FACE.search(rig.names[c]):
+        if _is_face(rig.names[c]):
             break  # a face rig's root named so (CC's CC_Base_FacialBone), however it is placed
         K.append(c)
     last = K[-1]
