@@ -17,7 +17,7 @@ from .kinematics import fk
 
 Z_UP_TO_Y_UP = np.array([np.cos(-np.pi / 4), np.sin(-np.pi / 4), 0.0, 0.0])   # w, x, y, z: -90 deg about X
 Z_UP_SHARE = 0.75       # share of frames whose up is within 45 deg of +Z
-Y_UP_VETO = 0.10        # ... while fewer than this share stand along +Y
+Y_UP_VETO = 0.10        # ... and fewer than this share along +Y (else the rest pose decides)
 _COS45 = np.sqrt(0.5)
 _MAX_FRAMES = 240       # frames looked at (evenly spread)
 
@@ -29,13 +29,19 @@ def up_directions(rotations, positions, parents, hips: int, head: int) -> np.nda
     return d / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-12)
 
 
-def is_z_up(up: np.ndarray) -> bool:
-    """True when most of the (T, 3) up directions point along +Z and hardly any along +Y: a
-    clip that stands along +Y for a tenth of its frames is Y up (the file formats' own
-    convention) however long it lies along +Z (a Y-up clip of getting up from lying prone,
-    head towards +Z, was taken for Z-up and its feet clamped on the wrong axis, found by QA)."""
+def is_z_up(up: np.ndarray, rest_up=None) -> bool:
+    """True when most of the (T, 3) up directions point along +Z. When a tenth of them also
+    point along +Y (one clip standing and lying: a Y-up clip of getting up from lying prone
+    towards +Z was taken for Z-up and its feet clamped on the wrong axis, found by QA; or a
+    Z-up clip knocked down towards +Y), the skeleton's rest pose decides: ``rest_up`` (3,),
+    its hips-to-head direction, standing along +Z; without one standing either way, Y up
+    (the file formats' own convention)."""
     up = np.asarray(up, dtype=np.float64).reshape(-1, 3)
-    return bool(len(up) and np.mean(up[:, 2] > _COS45) >= Z_UP_SHARE and np.mean(up[:, 1] > _COS45) < Y_UP_VETO)
+    if not (len(up) and np.mean(up[:, 2] > _COS45) >= Z_UP_SHARE):
+        return False
+    if np.mean(up[:, 1] > _COS45) < Y_UP_VETO:
+        return True
+    return rest_up is not None and float(np.asarray(rest_up, float)[2]) > _COS45
 
 
 def clip_up_rotation(clip, hips: int, head: int):
@@ -44,7 +50,9 @@ def clip_up_rotation(clip, hips: int, head: int):
     T = clip.num_frames
     idx = np.unique(np.linspace(0, T - 1, min(T, _MAX_FRAMES)).astype(int))
     up = up_directions(clip.rotations[idx], clip.positions[idx], clip.skeleton.parents, hips, head)
-    return Z_UP_TO_Y_UP.copy() if is_z_up(up) else None
+    sk = clip.skeleton
+    rest_up = up_directions(sk.rest_rotations[None], sk.offsets[None], sk.parents, hips, head)[0]
+    return Z_UP_TO_Y_UP.copy() if is_z_up(up, rest_up) else None
 
 
 def pose_up_rotation(pose, offsets, parents, hips: int, head: int):

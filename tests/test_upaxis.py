@@ -114,3 +114,22 @@ def test_a_y_up_clip_lying_towards_plus_z_stays_y_up():
     assert clip_up_rotation(clip, 0, walk.skeleton.index("Head")) is None
     z_up = turn_clip(walk, quat.inv(Z_UP_TO_Y_UP))
     assert clip_up_rotation(z_up, 0, walk.skeleton.index("Head")) is not None
+
+
+def test_a_z_up_clip_knocked_down_towards_plus_y_stays_z_up():
+    """The mirror case (found by review): a Z-up clip whose rest pose stands along +Z, lying
+    with the head towards +Y in an eighth of its frames, is still Z up."""
+    from usdinbetween.interchange import quat
+    from usdinbetween.interchange.bvh import read_bvh
+    from usdinbetween.interchange.rigmap import RigMap
+    from usdinbetween.interchange.skeleton import lafan1
+    from usdinbetween.interchange.upaxis import Z_UP_TO_Y_UP, clip_up_rotation, rebase_bones, turn_clip
+    import rigs
+    sk = rigs.rig_from_positions(lafan1().names, list(lafan1().parents), rigs.lafan1_tpose_positions(),
+                                 np.random.default_rng(0), frames="identity")   # a rest pose standing along +Y
+    walk = read_bvh("samples/walk_lafan1.bvh").slice(0, 96)
+    z_up = rebase_bones(RigMap.build(sk).from_lafan1(walk), quat.inv(Z_UP_TO_Y_UP))   # the rig and walk built along +Z
+    down = turn_clip(z_up, quat.from_angle_axis(np.radians(-90.0), np.array([1.0, 0.0, 0.0])))   # head +Z -> +Y
+    clip = z_up.copy(rotations=np.concatenate([z_up.rotations[:84], down.rotations[84:]]),
+                     positions=np.concatenate([z_up.positions[:84], down.positions[84:]]))
+    assert clip_up_rotation(clip, 0, sk.index("Head")) is not None
