@@ -30,7 +30,7 @@ def chain_above(parents, joint: int) -> list[int]:
 
 
 def follow_between_keys(rotations: np.ndarray, positions: np.ndarray, keyed_rot: np.ndarray, keyed_pos: np.ndarray,
-                        keys: np.ndarray, parents, hips: int, up, still_tol: float = 1e-4):
+                        keys: np.ndarray, parents, hips: int, up, still_tol: float = 1e-4, hips_offset=None):
     """Local ``(rotations (T, J, 4), positions (T, J, 3))`` with the joints above ``hips``
     carried through the gaps between ``keys`` (and held on the nearest key outside them),
     and the hips' local transform recomputed so that the hips keep their world transform.
@@ -38,7 +38,10 @@ def follow_between_keys(rotations: np.ndarray, positions: np.ndarray, keyed_rot:
     ``rotations``/``positions``: the filled clip (the joints above the hips anywhere);
     ``keyed_rot``/``keyed_pos``: the authored clip, read at the key frames; ``up``: the
     clip's world up (3,); ``still_tol``: a joint whose world position moves less than this
-    (in the clip's units, times its distance to the hips) between two keys stands still."""
+    (in the clip's units, times its distance to the hips) between two keys stands still;
+    ``hips_offset``: the hips' rest offset: they count as never translating only when every
+    key has them there (a BVH joint with no position channels), not when the keys merely
+    agree (a UE pelvis keyed at one height rode the root off the ground, found by review)."""
     rot, pos = np.array(rotations, dtype=np.float64), np.array(positions, dtype=np.float64)
     above = chain_above(parents, hips)
     kidx = np.flatnonzero(keys)
@@ -73,7 +76,8 @@ def follow_between_keys(rotations: np.ndarray, positions: np.ndarray, keyed_rot:
         wp[a + 1:b] = np.where(still[None, :, None], lerp, follow + height)
     top = ab.index(parents[hips])
     fixed = keyed_pos[kidx, hips]
-    if np.abs(fixed - fixed[0]).max() <= 1e-6 * max(float(np.abs(fixed).max()), 1.0):
+    tol = 1e-6 * max(float(np.abs(fixed).max()), 1.0)
+    if np.abs(fixed - fixed[0]).max() <= tol and (hips_offset is None or np.abs(fixed[0] - hips_offset).max() <= tol):
         # hips that never translate under their parent (3ds Max Biped: Bip01 carries the
         # position, Bip01 Pelvis only turns; a BVH joint with no position channels): the
         # joint above them carries the hips' whole path, their height included

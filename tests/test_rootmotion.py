@@ -140,3 +140,23 @@ def test_hips_that_never_translate_keep_their_offset():
     np.testing.assert_allclose(p[:, 1], np.tile([0.0, 90.0, 0.0], (T, 1)), atol=1e-9)   # the offset kept
     _, P = fk(r, p, parents)
     np.testing.assert_allclose(P[:, 1], pos[:, 1], atol=1e-9)                          # the fill's hips, height too
+
+
+def test_hips_keyed_at_one_height_off_their_rest_offset_still_translate():
+    """A UE pelvis keyed at the same height at both keys (not its rest offset) is not a Biped
+    pelvis without position channels: the root stays on the ground (found by review)."""
+    parents = np.array([-1, 0])
+    T = 5
+    rot = np.tile(quat.identity((2,)), (T, 1, 1))
+    pos = np.zeros((T, 2, 3))
+    bob = np.array([0.0, 2.0, -1.0, 3.0, 0.0])
+    pos[:, 1] = np.stack([10.0 * np.arange(T), 95.0 + bob, np.zeros(T)], axis=1)
+    keyed_rot, keyed_pos = rot.copy(), np.zeros((T, 2, 3))
+    keyed_pos[:, 0] = np.stack([10.0 * np.arange(T), np.zeros(T), np.zeros(T)], axis=1)
+    keyed_pos[:, 1] = [0.0, 95.0, 0.0]                              # both keys at 95, the rest offset is 90
+    keys = np.array([True, False, False, False, True])
+    r, p = follow_between_keys(rot, pos, keyed_rot, keyed_pos, keys, parents, 1, [0.0, 1.0, 0.0],
+                               hips_offset=np.array([0.0, 90.0, 0.0]))
+    _, P = fk(r, p, parents)
+    np.testing.assert_allclose(P[:, 0, 1], 0.0, atol=1e-9)        # the root on the ground
+    np.testing.assert_allclose(P[:, 1], pos[:, 1], atol=1e-9)      # the hips where the fill has them

@@ -46,7 +46,8 @@ def onto_rig(filled: Clip, rm: RigMap | None, original: Clip) -> Clip:
             q = rm.up_rotation(original)
             up = np.array([0.0, 1.0, 0.0]) if q is None else quat.inv_rotate(q, np.array([0.0, 1.0, 0.0]))
             out.rotations, out.positions = follow_between_keys(out.rotations, out.positions, original.rotations,
-                                                               original.positions, original.keys, par, hips, up)
+                                                               original.positions, original.keys, par, hips, up,
+                                                               hips_offset=original.skeleton.offsets[hips])
         if len(kidx):   # IK targets beside the body (UE ik_foot_l, ik_hand_gun, ...) stay on the joint they copy
             targets = find_targets(original.rotations[kidx], original.positions[kidx], par, hips, mapped)
             out.rotations, out.positions = follow_targets(out.rotations, out.positions, original.rotations,
