@@ -152,13 +152,14 @@ def transition(obj, scene, opts: Options, action_a, action_b, frames: int, align
     if action_a is None or action_b is None:
         raise InputError("transition: choose the two actions (A, then B)")
     rig = adapter.rig_of(obj)
-    adapter.check_drivers_and_constraints(obj)
     adapter.check_assignable(obj, "the transition")
     fps = adapter.scene_fps(scene)
     da = adapter.read_action(rig, action_a, all_keys=True)
     db = adapter.read_action(rig, action_b, all_keys=True)
     A = adapter.clip_of(rig, da, fps, name=action_a.name)
     B = adapter.clip_of(rig, db, fps, name=action_b.name)
+    _, rm = cli._to_lafan(A, _rig_map(opts), A.source)      # the bones that matter, as for Fill
+    adapter.check_drivers_and_constraints(obj, _with_ancestors(obj, _mapped_bones(rig, rm)))
     n = int(frames)
     if abs(fps - adapter.MODEL_FPS) > 1e-6 and not adapter.any_rate_fill():
         raise InputError(f"transition: the scene runs at {fps:g} fps; this version of usdinbetween fills 30 fps "

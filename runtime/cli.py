@@ -178,8 +178,8 @@ def cmd_transition(a) -> int:
     sa, A = _read_spec(a.clip_a)
     sb, B = _read_spec(a.clip_b)
     pa, pb = Path(sa), Path(sb)
-    out_path = Path(a.output) if a.output else pa.with_name(
-        f"{pa.stem}_to_{pb.stem if pb != pa else B.name}{pa.suffix}")
+    out_path = Path(a.output) if a.output else _default_out(
+        pa.with_name(f"{pa.stem}_to_{pb.stem if pb != pa else B.name}{pa.suffix}"), suffix="")
     check_not_input(out_path, pa, pb)
     if A.skeleton.names != B.skeleton.names:
         raise InputError(f"{pb}: its skeleton differs from {pa}'s; both clips must be on the same rig")
