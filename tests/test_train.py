@@ -330,3 +330,24 @@ def test_training_on_a_users_own_folder(dataset, tmp_path):
                       str(tmp_path / "cache"), "--hidden", "32", "--iterations", "2", "--threads", "1"]) == 0
     ck = loop.load_checkpoint(tmp_path / "r" / "checkpoint.pt")
     assert ck["it"] == 2 and ck["n_windows"] > 0
+
+
+def test_a_second_ctrl_c_stops_at_once_and_saves_nothing_half_done(dataset, tmp_path, monkeypatch, capsys):
+    """Two Ctrl-C in one iteration: the run stops at once and leaves the last checkpoint
+    saved as it was (a half-stepped state was saved as a whole iteration, found by QA)."""
+    import os
+    import signal
+    args = ("--iterations", "8", "--ckpt-minutes", "0", "--batch", "4", "--hidden", "32")
+    real = loop.Trainer.train_step
+
+    def step(self):
+        if self.it == 4:
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGINT)       # the second: at once
+        return real(self)
+
+    monkeypatch.setattr(loop.Trainer, "train_step", step)
+    with pytest.raises(KeyboardInterrupt):
+        train(dataset, tmp_path / "r", *args)
+    assert loop.load_checkpoint(tmp_path / "r" / "checkpoint.pt")["it"] == 4        # saved after iteration 4
+    assert "stopped at once" in capsys.readouterr().err

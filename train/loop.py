@@ -581,10 +581,17 @@ class Trainer:
             _truncate_metrics(metrics, self.it)      # rows logged after the checkpoint resumed from
         try:
             self._loop(cfg, ck_path, metrics, total, budget, t_start, elapsed0, last_ck, bar, run_avg)
+        except _StopNow as e:      # a second signal: mid-iteration, nothing consistent to save
+            bar.close()
+            if self.rank == 0:
+                self.log(f"stopped at once (a second interrupt): the checkpoint {ck_path} is the last one saved"
+                         + (f" (iteration {load_checkpoint(ck_path)['it']})" if ck_path.exists() else " (none yet)"))
+            raise e.original from None
         except (KeyboardInterrupt, fileio.Terminated):
             bar.close()
             if self.rank == 0:
-                save_checkpoint(ck_path, self.state())
+                with _signals_ignored():          # a signal now must not cut the save short
+                    save_checkpoint(ck_path, self.state())
                 self.log(f"interrupted at iteration {self.it}; checkpoint {ck_path} saved (rerun the command to resume)")
             raise
         bar.close()
@@ -650,15 +657,41 @@ class _signals_between_iterations:
         return self.stop
 
     def _note(self, signum, frame):
-        if self.stop:                         # the second one: now
+        if self.stop:                         # the second one: now, and nothing is saved
             self.__exit__(None, None, None)
-            raise KeyboardInterrupt if signum == signal.SIGINT else fileio.Terminated()
+            raise _StopNow(KeyboardInterrupt() if signum == signal.SIGINT else fileio.Terminated())
         self.stop.append(signum)
 
     def __exit__(self, *exc):
         for sig, h in self.old.items():
             signal.signal(sig, h if h is not None else signal.SIG_DFL)
         self.old = {}
+        return False
+
+
+class _StopNow(BaseException):
+    """A second Ctrl-C / SIGTERM: the loop stops in the middle of an iteration; ``original``
+    is re-raised after saying which checkpoint is left (a half-done iteration saved as a whole
+    one broke the exact resume, found by QA)."""
+
+    def __init__(self, original):
+        super().__init__()
+        self.original = original
+
+
+class _signals_ignored:
+    """SIGINT and SIGTERM ignored while the final checkpoint is written."""
+
+    def __enter__(self):
+        self.old = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.old[sig] = signal.getsignal(sig)
+                signal.signal(sig, signal.SIG_IGN)
+
+    def __exit__(self, *exc):
+        for sig, h in self.old.items():
+            signal.signal(sig, h if h is not None else signal.SIG_DFL)
         return False
 
 
