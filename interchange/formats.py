@@ -121,6 +121,9 @@ def _readable(path) -> tuple[Path, str]:
 def read_clip(path, **opts) -> Clip:
     """Read a clip from a .bvh, .usd/.usda/.usdc/.usdz or .gltf/.glb file."""
     p, fam = _readable(path)
+    if fam != "usd" and opts.pop("skeleton_path", None) is not None:   # it raised a TypeError traceback (QA)
+        raise InputError(f"{path}: --skeleton picks a Skeleton prim of a USD stage; a {fam} file has one skeleton "
+                         "(glTF: pick the animation with --animation)")
     if fam == "bvh":
         from .bvh import read_bvh
         animation = opts.pop("animation", None)

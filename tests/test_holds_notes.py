@@ -105,3 +105,10 @@ def test_empty_keys_and_a_transition_between_units_are_one_line(tmp_path, capsys
                  "-o", str(tmp_path / "t.bvh")]) == 2
     err = capsys.readouterr().err
     assert "0.01x as long" in err and not (tmp_path / "t.bvh").exists(), err
+
+
+def test_skeleton_option_on_a_file_without_skeleton_prims_is_one_line(capsys):
+    for f in ("samples/stage.glb", "samples/walk_lafan1.bvh"):
+        assert main(["fill", f, "--skeleton", "/X", "-o", "/tmp/never.bvh" if f.endswith("bvh") else "/tmp/never.glb"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--skeleton picks a Skeleton prim of a USD stage" in err, err
