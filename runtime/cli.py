@@ -44,6 +44,12 @@ def parse_keys(spec: str, n_frames: int, where: str):
     spec = spec.strip()
     if not spec:
         raise InputError(f"{where}: --keys is empty; give a stride (30) or frames (0-9,40,70)")
+    import re
+    spec = re.sub(r"\s+", "", spec)                          # "0, 40" as "0,40"
+    if not re.fullmatch(r"[0-9]+(-[0-9]+)?(,[0-9]+(-[0-9]+)?)*", spec, re.ASCII):
+        # '+30' was one key at 30 and '1-' one key at 1: the rest of the capture silently held (QA)
+        raise InputError(f"{where}: --keys {spec!r} is neither a stride nor a list like 0-9,40,70 "
+                         "(digits, commas and ranges a-b only)")
     try:
         if spec.isdigit():
             stride = int(spec)
@@ -211,14 +217,14 @@ def _check_same_bones(a, b, pa, pb) -> None:
     from usdinbetween.interchange.errors import InputError
     oa, ob = np.asarray(a.offsets[1:], float), np.asarray(b.offsets[1:], float)
     la, lb = np.linalg.norm(oa, axis=1), np.linalg.norm(ob, axis=1)
-    m = (la > 1e-6 * la.max()) & (lb > 1e-6 * lb.max())
+    m = la > 1e-6 * max(float(la.max()), 1e-12)              # A's bones (B's zero-length ones count as 0x)
     if not m.any():
         return
     ratio = float(np.median(lb[m] / la[m]))
     if abs(ratio - 1.0) > 0.02:
         raise InputError(f"{pb}: its bones are {ratio:.3g}x as long as {pa}'s (other units?); convert both clips to "
                          "the same units first (usdinbetween convert)")
-    cos = np.sum(oa[m] * ob[m], axis=1) / (la[m] * lb[m])
+    cos = np.sum(oa[m] * ob[m], axis=1) / (la[m] * np.maximum(lb[m], 1e-12))
     if float(np.median(cos)) < 0.98:
         raise InputError(f"{pb}: its bones point other ways than {pa}'s (another up axis or joint axes?); both clips "
                          "must be on the same rig, as exported by one tool")

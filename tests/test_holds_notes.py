@@ -112,3 +112,26 @@ def test_skeleton_option_on_a_file_without_skeleton_prims_is_one_line(capsys):
         assert main(["fill", f, "--skeleton", "/X", "-o", "/tmp/never.bvh" if f.endswith("bvh") else "/tmp/never.glb"]) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and "--skeleton picks a Skeleton prim of a USD stage" in err, err
+
+
+def test_keys_typos_are_refused_not_read_as_one_key():
+    """'+30' was one key at 30 and '1-' one key at 1: the rest of the capture held, exit 0
+    (found by QA)."""
+    import pytest
+    from usdinbetween.interchange.errors import InputError
+    from usdinbetween.runtime.cli import parse_keys
+    for bad in ("+30", "1-", "-5", "1--3", "3,+4"):
+        with pytest.raises(InputError, match="neither a stride nor a list"):
+            parse_keys(bad, 100, "clip.bvh")
+    assert np.flatnonzero(parse_keys("0, 40 ,70-72", 100, "clip.bvh")).tolist() == [0, 40, 70, 71, 72]
+
+
+def test_transition_to_a_clip_with_zero_length_bones_is_refused(tmp_path, capsys):
+    from usdinbetween.interchange.bvh import write_bvh
+    walk = _walk()
+    flat = walk.copy(skeleton=walk.skeleton.copy(offsets=walk.skeleton.offsets * 0.0))
+    write_bvh(walk.slice(0, 40), tmp_path / "a.bvh")
+    write_bvh(flat.slice(100, 140), tmp_path / "b.bvh")
+    assert main(["transition", str(tmp_path / "a.bvh"), str(tmp_path / "b.bvh"), "--frames", "10",
+                 "-o", str(tmp_path / "t.bvh")]) == 2
+    assert "0x as long" in capsys.readouterr().err
