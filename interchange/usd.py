@@ -501,10 +501,27 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
         raise InputError(f"{where}: has no joints attribute; it animates nothing")
     if len(src) == 0:
         raise InputError(f"{where}: none of its joints are joints of Skeleton {info.prim_path}")
+    twice = next((t for i, t in enumerate(anim_tokens) if t in anim_tokens[:i]), None)
+    if twice is not None:   # UsdSkel keeps the last; an engine reading the first saw a pop into every gap (QA)
+        raise InputError(f"{where}: its joints list {twice!r} twice; list each joint once")
 
     def sample(attr, width):
         if not attr.HasValue():
             return None
+        # the authored samples first: a bad one is named at its own time code (checked on the
+        # interpolated frames, a NaN key at 70 was reported at 41, found by QA)
+        for tc in attr.GetTimeSamples():
+            v = attr.Get(tc)
+            a = np.asarray(v, dtype=np.float64) if v is not None else np.empty((0, width))
+            if a.shape == (len(anim_tokens), width):
+                bad = ~np.isfinite(a).all(axis=-1)
+                if width == 4:
+                    bad |= np.abs(np.linalg.norm(np.where(np.isfinite(a), a, 0.0), axis=-1) - 1.0) > _UNIT_TOL
+                if bad.any():
+                    j = int(np.argmax(bad))
+                    what = "non-finite" if not np.isfinite(a[j]).all() else f"non-unit (|q| = {np.linalg.norm(a[j]):.4g})"
+                    noun = "rotation" if width == 4 else attr.GetName().rstrip("s")
+                    raise InputError(f"{where}: {what} {noun} at time code {tc:g}, joint {anim_tokens[j]!r}")
         out = np.empty((T, len(anim_tokens), width), dtype=np.float64)
         for f, tc in enumerate(times):
             v = attr.Get(Usd.TimeCode(tc))

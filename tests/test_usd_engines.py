@@ -196,3 +196,27 @@ def test_joint_tokens_that_are_not_usd_paths(tmp_path, capsys):
     assert main(["info", str(src)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "is not a valid USD path" in err and "my_pelvis" in err, err
+
+
+def test_bad_samples_are_named_at_their_authored_time_and_joints_listed_twice_refused(tmp_path, capsys):
+    """A NaN key at time code 70 was reported at 41 (an interpolated frame); an animation
+    listing a joint twice was taken, UsdSkel keeping the last (found by QA)."""
+    src = _flat(tmp_path)
+    st = Usd.Stage.Open(str(src))
+    anim = UsdSkel.Animation(st.GetPrimAtPath(ANIM))
+    attr = anim.GetRotationsAttr()
+    t = [x for x in attr.GetTimeSamples() if x > 40][0]
+    v = np.asarray(attr.Get(t)).copy()
+    v[3] = np.nan
+    attr.Set(Vt.QuatfArray.FromNumpy(v), t)
+    st.GetRootLayer().Save()
+    assert main([str(src), "-o", str(tmp_path / "o.usda")]) == 2
+    assert f"non-finite rotation at time code {t:g}," in capsys.readouterr().err
+    src2 = _flat(tmp_path, "twice.usda")
+    st = Usd.Stage.Open(str(src2))
+    anim = UsdSkel.Animation(st.GetPrimAtPath(ANIM))
+    tokens = list(anim.GetJointsAttr().Get())
+    anim.GetJointsAttr().Set(tokens[:-1] + [tokens[1]])
+    st.GetRootLayer().Save()
+    assert main(["info", str(src2)]) == 2
+    assert "twice" in capsys.readouterr().err
