@@ -614,6 +614,7 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
                 upAxis=info.up_axis, start_time_code=start, end_time_code=end, timeCodesPerSecond=tcps,
                 time_codes_per_frame=step,
                 joint_tokens=list(info.tokens), animation_tokens=list(anim_tokens), synthetic_root=info.synthetic_root,
+                animation_in_instance=bool(anim_prim.IsInstanceProxy()),
                 cm_per_unit=info.meters_per_unit * 100.0,
                 root_frame=dict(rotation=info.frame_q.tolist(), translation=info.frame_t.tolist(),
                                 scale=info.frame_scale / (info.meters_per_unit * 100.0)),

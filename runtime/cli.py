@@ -131,6 +131,11 @@ def cmd_fill(a) -> int:
     clip = _read_input(a)
     if a.keys is not None:
         clip.keys = parse_keys(a.keys, clip.num_frames, a.file)
+    if clip.meta.get("animation_in_instance") and out_path.suffix.lower() in (".usd", ".usda", ".usdc"):
+        from usdinbetween.interchange.errors import InputError   # refused before the work, not after it (QA)
+        raise InputError(f"{a.file}: the animation {clip.meta.get('animation_path')} is inside an instanceable prim, "
+                         "where no layer may author: make the prim not instanceable, or bind an animation outside "
+                         "the instance (or write another format with -o)")
     gaps = gaps_of(clip.keys)
     if not gaps and clip.keys.all():
         print(f"{a.file}: every frame is a key; nothing to fill" + (" (BVH: choose keys with --keys)" if a.file.lower().endswith(".bvh") else ""))

@@ -220,3 +220,19 @@ def test_bad_samples_are_named_at_their_authored_time_and_joints_listed_twice_re
     st.GetRootLayer().Save()
     assert main(["info", str(src2)]) == 2
     assert "twice" in capsys.readouterr().err
+
+
+def test_an_animation_inside_an_instance_is_refused_before_the_work(tmp_path, capsys):
+    """The whole character instanceable, its animation inside: no layer may author there;
+    it failed after the fill with a USD message naming the output (found by QA)."""
+    _flat(tmp_path, "character.usda")
+    st = Usd.Stage.CreateNew(str(tmp_path / "wrap.usda"))
+    w = st.DefinePrim("/W")
+    w.GetReferences().AddReference("./character.usda", "/Character")
+    w.SetInstanceable(True)
+    st.SetDefaultPrim(w)
+    st.GetRootLayer().Save()
+    assert main([str(tmp_path / "wrap.usda"), "-o", str(tmp_path / "o.usda")]) == 2
+    err = capsys.readouterr().err
+    assert "wrap.usda: the animation" in err and "instanceable" in err and not (tmp_path / "o.usda").exists()
+    assert main([str(tmp_path / "wrap.usda"), "-o", str(tmp_path / "o.glb")]) == 0     # another format is fine
