@@ -772,6 +772,11 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     else:
         kf = np.rint((all_t - t0) * fps).astype(np.int64)
         keys[np.clip(kf, 0, T - 1)] = True
+    # the authored time of each key frame, written back as it was (an exporter's times off the
+    # exact grid, Blender's frame x 1.0000001 / 30, came back 1-2 float32 units off, found by QA)
+    kf = np.rint((all_t - t0) * fps).astype(np.int64)
+    on_frame = (np.abs((all_t - t0) * fps - kf) < _ALIGN_TOL) & (kf >= 0) & (kf < T)
+    key_times = {int(k): float(t) for k, t in zip(kf[on_frame], all_t[on_frame]) if keys[int(k)]}
 
     # Metres -> cm; fold the root joint's ancestors into the root (world space, Y up).
     sc = 100.0 * rig.frame_s
@@ -794,7 +799,7 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     skeleton = Skeleton(names=rig.names, parents=rig.parents, offsets=offsets, rest_rotations=rest_rot,
                         units="centimeters", up_axis="Y", name=skin.get("name") or Path(path).stem)
     meta = dict(format="gltf", path=str(Path(path).resolve()), skin=rig.skin, joint_nodes=list(rig.nodes),
-                extra_root=rig.extra_root, animation=ai, animation_name=aname, time_offset=t0,
+                extra_root=rig.extra_root, animation=ai, animation_name=aname, time_offset=t0, key_times=key_times,
                 source_animation_name=raw_name,
                 root_frame=dict(rotation=rig.frame_q.tolist(), translation=(rig.frame_t * 100.0).tolist(),
                                 scale=sc / 100.0),
@@ -986,10 +991,17 @@ def _standalone(clip: Clip) -> tuple[dict, _Blob, list[int]]:
 
 
 def _add_animation(g: dict, blob: _Blob, clip: Clip, name: str, nodes: list[int], fq, ft_cm, fs,
-                   time_offset: float, at: int | None = None) -> None:
+                   time_offset: float, at: int | None = None, key_times: dict | None = None) -> None:
     rot, pos = _node_space(clip, fq, ft_cm, fs)
     T = clip.num_frames
     times = (time_offset + np.arange(T) / clip.fps).astype(np.float32)
+    if key_times:   # the source's own key times at its keys, where they keep the times increasing
+        kt = times.copy()
+        for k, t in key_times.items():
+            if 0 <= k < T and clip.keys[k]:
+                kt[k] = np.float32(t)
+        if T < 2 or (np.diff(kt) > 0).all():
+            times = kt
     if T > 1 and not (np.diff(times) > 0).all():
         raise InputError(f"clip {clip.name!r}: {T} frames at {clip.fps} fps do not fit float32 key times")
     qx = np.concatenate([rot[..., 1:], rot[..., :1]], axis=-1)  # wxyz -> xyzw
@@ -1116,5 +1128,6 @@ def _write_gltf(clip: Clip, path, template=None, variations=None, animation_name
             names.append(cand)
         k += 1
     for k, (name, c) in enumerate(zip(names, clips)):
-        _add_animation(g, blob, c, name, nodes, fq, ft_cm, fs, time_offset, at=at if k == 0 else None)
+        _add_animation(g, blob, c, name, nodes, fq, ft_cm, fs, time_offset, at=at if k == 0 else None,
+                       key_times=clip.meta.get("key_times") if same_file else None)
     _write_file(g, blob, path)

@@ -650,3 +650,36 @@ def test_root_motion_on_a_node_above_the_skeleton_is_reported(tmp_path):
               [(0, "translation", "t", "tr", "LINEAR"), (1, "rotation", "t", "r", "LINEAR")], arrays)
     with pytest.warns(UserWarning, match="node 'Character' above the skeleton is animated"):
         read_gltf(p)
+
+
+def test_authored_key_times_off_the_exact_grid_come_back_bit_for_bit(tmp_path):
+    """Blender writes frame x 1.0000001 / fps: the keys' times came back 1-2 float32 units
+    off (rebuilt from the rate), and channels left as authored then ended after the filled
+    ones (found by QA)."""
+    import pygltflib
+    from usdinbetween.runtime.cli import main
+    src = tmp_path / "off.glb"
+    g = pygltflib.GLTF2().load(str(Path("samples/stage.glb")))
+    blob = bytearray(g.binary_blob())
+    inputs = {s.input for a in g.animations for s in a.samplers}
+    for i in inputs:
+        acc = g.accessors[i]
+        view = g.bufferViews[acc.bufferView]
+        off = (view.byteOffset or 0) + (acc.byteOffset or 0)
+        t = np.frombuffer(bytes(blob[off:off + 4 * acc.count]), dtype=np.float32) * np.float32(1.0000001)
+        blob[off:off + 4 * acc.count] = t.astype(np.float32).tobytes()
+        acc.max, acc.min = [float(t.max())], [float(t.min())]
+    g.set_binary_blob(bytes(blob))
+    g.save(str(src))
+    out = tmp_path / "off.out.glb"
+    assert main([str(src), "-o", str(out)]) == 0
+
+    def times(path):
+        d = pygltflib.GLTF2().load(str(path))
+        b = d.binary_blob()
+        acc = d.accessors[d.animations[0].samplers[0].input]
+        view = d.bufferViews[acc.bufferView]
+        off = (view.byteOffset or 0) + (acc.byteOffset or 0)
+        return np.frombuffer(b[off:off + 4 * acc.count], dtype=np.float32)
+    before, after = times(src), times(out)
+    assert np.isin(before, after).all(), np.setdiff1d(before, after)[:5]      # every authored time, bit for bit
