@@ -316,7 +316,10 @@ def cmd_convert(a) -> int:
     out.keys[:] = True
     out.name, out.source = clip.name or Path(a.input).stem, str(a.input)
     same = formats.family(tpath) == formats.family(a.output) and formats.family(tpath) in ("usd", "gltf")
-    _write(out, a.output, **({"template": tpath, "animation_name": out.name} if same else {}))
+    kw = {"template": tpath} if same else {}
+    if formats.family(a.output) != "bvh":
+        kw["animation_name"] = out.name                      # the input's name, not "inbetween" (QA)
+    _write(out, a.output, **kw)
     print(f"{a.input} -> {a.output}: {out.num_frames} frames on {tpath}'s rig {tclip.skeleton.name!r}"
           f" (rig map {rmt.preset})")
     return 0
