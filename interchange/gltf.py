@@ -676,9 +676,15 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     anim = doc.gltf["animations"][ai]
     raw_name = anim.get("name") if isinstance(anim.get("name"), str) else None
     aname = raw_name or f"animation_{ai}"
-    rig = _rig(doc, _pick_skin(doc, anim))
+    si = _pick_skin(doc, anim)
+    rig = _rig(doc, si)
     warn = list(rig.warnings)
     index = {n: k for k, n in enumerate(rig.nodes)}
+    tgt = set(_targets(anim))
+    for k, other in enumerate(doc.gltf.get("skins") or []):   # one animation driving two characters (QA)
+        if k != si and isinstance(other, dict) and len(tgt & (set(other.get("joints") or []) - set(rig.nodes))) >= 2:
+            warn.append(f"the animation also drives skin {k} ({other.get('name') or 'unnamed'}), which is not filled: "
+                        "its channels stay as authored; give each character its own animation to fill both")
     samplers = anim.get("samplers") or []
     where = f"{path}: animation {aname!r}"
 

@@ -683,3 +683,22 @@ def test_authored_key_times_off_the_exact_grid_come_back_bit_for_bit(tmp_path):
         return np.frombuffer(b[off:off + 4 * acc.count], dtype=np.float32)
     before, after = times(src), times(out)
     assert np.isin(before, after).all(), np.setdiff1d(before, after)[:5]      # every authored time, bit for bit
+
+
+def test_an_animation_driving_a_second_skin_is_said(tmp_path):
+    """One animation on two characters: only one is filled; the other's channels stayed as
+    authored without a word (found by QA)."""
+    import warnings
+    nodes = [{"name": "a_root", "children": [1]}, {"name": "a_child", "translation": [0, 1, 0], "children": [2]},
+             {"name": "a_tip", "translation": [0, 1, 0]},
+             {"name": "b_root", "children": [4]}, {"name": "b_child", "translation": [0, 1, 0]}]
+    q0, q1 = [0, 0, 0, 1], [0, 0, np.sin(0.5), np.cos(0.5)]
+    arrays = {"t": np.arange(4)[:, None] / 30.0, "r": [q0, q1, q0, q1]}
+    chans = [(1, "rotation", "t", "r", "LINEAR"), (2, "rotation", "t", "r", "LINEAR"),
+             (3, "rotation", "t", "r", "LINEAR"), (4, "rotation", "t", "r", "LINEAR")]
+    p = build(tmp_path, "two.gltf", nodes, [{"name": "A", "joints": [0, 1, 2]}, {"name": "B", "joints": [3, 4]}],
+              chans, arrays)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        read_gltf(p)
+    assert any("also drives skin 1 (B), which is not filled" in str(w.message) for w in caught)
