@@ -5,9 +5,10 @@ UE's ``ik_foot_l`` / ``ik_foot_r`` follow the feet, ``ik_hand_gun`` the right ha
 ``ik_hand_l`` / ``ik_hand_r`` the hands; an engine reads them for foot and hand IK. The
 model moves the body; such a joint, left to its own parent between keys, lags up to a metre
 behind the foot it should sit on. A joint outside the body (neither below the hips nor
-above them) that lies on one body joint at every key (within ``tol`` of the body's size)
-follows that joint through the gaps, at the relative transform interpolated between the
-keys' relative transforms. Small pure numpy functions.
+above them) that lies on one body joint (within ``tol`` of the body's size) at both keys of
+a gap follows that joint through the gap, at the relative transform interpolated between
+the keys' relative transforms; a gap where a key has it elsewhere is left alone (one key
+off switched the following off for the whole clip, found by QA). Small pure numpy functions.
 """
 from __future__ import annotations
 
@@ -30,9 +31,10 @@ def _descendants(parents, j: int) -> set[int]:
     return out
 
 
-def find_targets(keyed_rot, keyed_pos, parents, hips: int, body: set[int], tol: float = 0.015) -> dict[int, int]:
-    """``{joint: body joint it copies}``: joints neither below nor above ``hips`` that lie
-    within ``tol`` times the body's size of one joint of ``body`` at every given (key) frame."""
+def find_targets(keyed_rot, keyed_pos, parents, hips: int, body: set[int], tol: float = 0.015) -> dict:
+    """``{joint: (body joint it copies, on (K,) bool)}``: joints neither below nor above
+    ``hips`` that lie within ``tol`` times the body's size of one joint of ``body`` at some
+    of the given (key) frames; ``on`` says at which."""
     parents = np.asarray(parents)
     below = _descendants(parents, hips)
     above, a = set(), int(parents[hips])
@@ -47,17 +49,19 @@ def find_targets(keyed_rot, keyed_pos, parents, hips: int, body: set[int], tol: 
     size = float(np.max(np.ptp(P[:, body], axis=1)))
     out = {}
     for j in cand:
-        d = np.linalg.norm(P[:, j][:, None] - P[:, body], axis=-1).max(axis=0)   # (len(body),) worst key
-        k = int(np.argmin(d))
-        if d[k] <= tol * size:
-            out[j] = body[k]
+        d = np.linalg.norm(P[:, j][:, None] - P[:, body], axis=-1)           # (K, len(body))
+        k = int(np.argmin(np.median(d, axis=0)))
+        on = d[:, k] <= tol * size
+        if on.any():
+            out[j] = (body[k], on)
     return out
 
 
 def follow_targets(rotations, positions, keyed_rot, keyed_pos, keys, parents, targets: dict[int, int]):
-    """Local ``(rotations, positions)`` with each joint of ``targets`` following its body
-    joint through the gaps between ``keys`` (held on the nearest key outside them): its
-    transform relative to the body joint is interpolated between the keys' (slerp, lerp)."""
+    """Local ``(rotations, positions)`` with each joint of ``targets`` (:func:`find_targets`)
+    following its body joint through the gaps between ``keys`` whose both keys have it on
+    that joint (held on the nearest key outside them): its transform relative to the body
+    joint is interpolated between the keys' (slerp, lerp)."""
     rot, pos = np.array(rotations, dtype=np.float64), np.array(positions, dtype=np.float64)
     kidx = np.flatnonzero(keys)
     if not targets or len(kidx) == 0:
@@ -74,20 +78,24 @@ def follow_targets(rotations, positions, keyed_rot, keyed_pos, keys, parents, ta
     s = np.where(i1 > i, np.clip((t - kidx[i]) / span, 0.0, 1.0), 0.0)
     s = np.where(t < kidx[0], 0.0, s)
     want_r, want_p = G.copy(), P.copy()
-    for j, b in targets.items():
+    follows = {}
+    for j, (b, on) in targets.items():
+        # between two keys that both have it on the joint (outside the keys: the nearest one)
+        f = on[i] & on[i1]
         rel_r = quat.inv_mul(Gk[:, b], Gk[:, j])                       # (K, 4)
         rel_p = quat.inv_rotate(Gk[:, b], Pk[:, j] - Pk[:, b])          # (K, 3)
         r = quat.slerp(rel_r[i], rel_r[i1], s)
         p = rel_p[i] + s[:, None] * (rel_p[i1] - rel_p[i])
-        want_r[:, j] = quat.mul(G[:, b], r)
-        want_p[:, j] = P[:, b] + quat.rotate(G[:, b], p)
+        want_r[f, j] = quat.mul(G[f, b], r[f])
+        want_p[f, j] = P[f, b] + quat.rotate(G[f, b], p[f])
+        follows[j] = f
     for j in sorted(targets, key=lambda j: _depth(parents, j)):          # parents first
-        p = parents[j]
+        p, f = parents[j], follows[j]
         if p < 0:
-            rot[:, j], pos[:, j] = want_r[:, j], want_p[:, j]
+            rot[f, j], pos[f, j] = want_r[f, j], want_p[f, j]
         else:
-            rot[:, j] = quat.inv_mul(want_r[:, p], want_r[:, j])
-            pos[:, j] = quat.inv_rotate(want_r[:, p], want_p[:, j] - want_p[:, p])
+            rot[f, j] = quat.inv_mul(want_r[f, p], want_r[f, j])
+            pos[f, j] = quat.inv_rotate(want_r[f, p], want_p[f, j] - want_p[f, p])
     return rot, pos
 
 

@@ -160,3 +160,29 @@ def test_hips_keyed_at_one_height_off_their_rest_offset_still_translate():
     _, P = fk(r, p, parents)
     np.testing.assert_allclose(P[:, 0, 1], 0.0, atol=1e-9)        # the root on the ground
     np.testing.assert_allclose(P[:, 1], pos[:, 1], atol=1e-9)      # the hips where the fill has them
+
+
+def test_an_ik_bone_off_its_joint_at_one_key_is_still_followed_elsewhere(tmp_path, capsys):
+    """ik_foot_l moved 20 cm off the foot at one key: following was switched off for the
+    whole clip (38-42 cm off the foot in gaps whose keys both have it on; found by QA). Now
+    only the gaps next to that key are left alone."""
+    lafan, rig_clip = _root_motion_walk()
+    sk = rig_clip.skeleton
+    n0 = len(sk)
+    names = list(sk.names) + ["ik_foot_l"]
+    rig = Skeleton(names=names, parents=np.concatenate([sk.parents, [0]]),
+                   offsets=np.concatenate([sk.offsets, np.zeros((1, 3))]),
+                   rest_rotations=np.concatenate([sk.rest_rotations, quat.identity((1,))]), name="ue_ik1")
+    G, P = clip_fk(rig_clip)
+    T = rig_clip.num_frames
+    b = sk.names.index("LeftFoot")
+    rot = np.concatenate([rig_clip.rotations, quat.inv_mul(G[:, 0], G[:, b])[:, None]], axis=1)
+    pos = np.concatenate([rig_clip.positions, quat.inv_rotate(G[:, 0], P[:, b] - P[:, 0])[:, None]], axis=1)
+    pos[100, n0] += [20.0, 0.0, 0.0]                              # off the foot at key 100 only
+    write_bvh(Clip(rig, rot, pos, fps=rig_clip.fps), tmp_path / "ik1.bvh")
+    out = tmp_path / "o.bvh"
+    assert main(["fill", str(tmp_path / "ik1.bvh"), "--keys", "0-9,40,70,100,130,160", "-o", str(out)]) == 0, \
+        capsys.readouterr().err
+    _, Po = clip_fk(read_bvh(out))
+    off = np.linalg.norm(Po[:, n0] - Po[:, names.index("LeftFoot")], axis=-1)
+    assert off[10:70].max() < 1e-3 and off[131:160].max() < 1e-3, (off[10:70].max(), off[131:160].max())
