@@ -232,18 +232,33 @@ def read_action(rig: Rig, action, all_keys: bool = False) -> ActionData:
         vals = np.empty((T, n))
         for i in range(n):
             fc = by.get((name, rpath, i))
-            vals[:, i] = [fc.evaluate(float(f)) for f in frames] if fc else cur_r[i]
+            vals[:, i] = _evaluate(fc, frames) if fc else cur_r[i]
             keyed |= {name} if fc else set()
         raw[name] = vals
         rot[:, b] = [_to_quat(mode, v) for v in vals]
         cur_l = list(pb.location)
         for i in range(3):
             fc = by.get((name, "location", i))
-            loc[:, b, i] = [fc.evaluate(float(f)) for f in frames] if fc else cur_l[i]
+            loc[:, b, i] = _evaluate(fc, frames) if fc else cur_l[i]
             if fc:
                 keyed.add(name)
                 keyed_loc.add(name)
     return ActionData(frames=frames, keys=keys, rot=rot, loc=loc, raw_rot=raw, keyed=keyed, keyed_loc=keyed_loc)
+
+
+def _evaluate(fc, frames) -> list:
+    """The F-curve's own keys at ``frames``, its modifiers (Noise, Cycles, ...) muted: they stay
+    on the curves written back, a layer on top of the fill (read with them, the noise was
+    applied twice and the keys moved up to 6.7 cm, found by QA)."""
+    mods = list(getattr(fc, "modifiers", []) or [])
+    muted = [m.mute for m in mods]
+    for m in mods:
+        m.mute = True
+    try:
+        return [fc.evaluate(float(f)) for f in frames]
+    finally:
+        for m, was in zip(mods, muted):
+            m.mute = was
 
 
 def clip_of(rig: Rig, data: ActionData, fps: float, name: str = "") -> Clip:
@@ -270,7 +285,7 @@ def basis_of(rig: Rig, clip: Clip):
 
 # ------------------------------------------------------------------ writing
 
-def _set_curve(cb, path: str, index: int, group: str, frames, values) -> None:
+def _set_curve(cb, path: str, index: int, group: str, frames, values, constant=()) -> None:
     fc = cb.fcurves.find(path, index=index)
     if fc is None:
         try:
@@ -282,9 +297,36 @@ def _set_curve(cb, path: str, index: int, group: str, frames, values) -> None:
     co = np.empty(2 * len(frames), dtype=np.float32)
     co[0::2], co[1::2] = frames, values
     fc.keyframe_points.foreach_set("co", co)
-    lin = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items["LINEAR"].value
-    fc.keyframe_points.foreach_set("interpolation", [lin] * len(frames))
+    items = bpy.types.Keyframe.bl_rna.properties["interpolation"].enum_items
+    interp = [items["LINEAR"].value] * len(frames)
+    for t in constant:                    # a segment across a sign / axis flip: no spin through it
+        interp[t] = items["CONSTANT"].value
+    fc.keyframe_points.foreach_set("interpolation", interp)
     fc.update()
+
+
+def _closest_axis_angle(v, prev) -> np.ndarray:
+    """Of the axis-angle values of one rotation, (a, n), (-a, -n), (2 pi - a, -n), (a - 2 pi, n),
+    the one nearest ``prev`` (the frame before): generated frames stay continuous."""
+    a, n = float(v[0]), np.asarray(v[1:4], float)
+    cands = [np.r_[a, n], np.r_[-a, -n], np.r_[2 * np.pi - a, -n], np.r_[a - 2 * np.pi, n]]
+    return min(cands, key=lambda c: float(np.abs(c - np.asarray(prev, float)).sum()))
+
+
+def _representation_flips(mode: str, vals) -> list:
+    """Frames t whose segment to t + 1 crosses a change of representation of about the same
+    rotation (a quaternion's sign, an axis-angle's axis): a key's stored value in the other
+    hemisphere than the fill reaching it. Interpolated linearly, such a segment spins about
+    180 deg at sub-frames (found by QA); it is made constant."""
+    vals = np.asarray(vals, float)
+    if mode == "QUATERNION":
+        return [int(t) for t in np.flatnonzero(np.sum(vals[:-1] * vals[1:], axis=1) < 0)]
+    if mode == "AXIS_ANGLE":
+        q = np.array([_to_quat(mode, v) for v in vals])
+        same = np.abs(np.sum(q[:-1] * q[1:], axis=1)) > np.cos(np.radians(20.0) / 2)   # under 20 deg apart
+        jump = np.abs(np.diff(vals, axis=0)).max(axis=1) > 1.0
+        return [int(t) for t in np.flatnonzero(same & jump)]
+    return []
 
 
 def write_action(rig: Rig, action, data: ActionData, clip: Clip, frames) -> None:
@@ -316,11 +358,14 @@ def write_action(rig: Rig, action, data: ActionData, clip: Clip, frames) -> None
                     if mode == "QUATERNION" and prev_q is not None and np.dot(q, prev_q) < 0:
                         q = -q
                     v = np.array(_from_quat(mode, q, prev_e))
+                    if mode == "AXIS_ANGLE" and t > 0:
+                        v = _closest_axis_angle(v, vals[t - 1])
                 vals[t] = v
                 prev_q = v if mode == "QUATERNION" else None
                 prev_e = v if mode not in ("QUATERNION", "AXIS_ANGLE") else None
+            flips = _representation_flips(mode, vals)
             for i in range(n):
-                _set_curve(cb, f'pose.bones["{name}"].{rpath}', i, name, frames, vals[:, i])
+                _set_curve(cb, f'pose.bones["{name}"].{rpath}', i, name, frames, vals[:, i], flips)
         if moves_l:
             lv = loc[:, b].copy()
             for t in range(T):

@@ -355,6 +355,42 @@ def scenario_lafan1_bvh(out, bvh, keys, model=""):
     out["world"] = _bl_world(bpy, obj, range(1, 222))
 
 
+def scenario_quat_modifiers(out, bvh, keys, model=""):
+    """The LaFAN1 walk imported with quaternion rotation modes (keys in either hemisphere),
+    thinned to ``keys``, a Noise modifier on the hips' height; filled. Reports world joint
+    positions on whole frames (keys) and the largest world rotation step of any bone over
+    half frames."""
+    import numpy as np
+    bpy = _bl_setup(30)
+    from bl_ext.user_default.usdinbetween_blender import adapter
+    bpy.ops.import_anim.bvh(filepath=str(bvh), global_scale=0.01, rotate_mode="QUATERNION", update_scene_fps=True,
+                            update_scene_duration=True)
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    bpy.context.view_layer.objects.active = obj
+    act = obj.animation_data.action
+    keep = {k + 1 for k in keys}
+    for fc in adapter._fcurves(act, obj):
+        for kp in [kp for kp in fc.keyframe_points if int(round(kp.co[0])) not in keep][::-1]:
+            fc.keyframe_points.remove(kp, fast=True)
+        fc.update()
+        if fc.data_path.endswith("location") and fc.array_index == 2 and '"Hips"' in fc.data_path:
+            noise = fc.modifiers.new("NOISE")
+            noise.strength = 0.2
+    out["before"] = _bl_world(bpy, obj, [k + 1 for k in keys])
+    bpy.context.scene.usdinbetween.model = model
+    out["fill"] = _bl_run(bpy, "fill", replace=False)
+    out["after"] = _bl_world(bpy, obj, [k + 1 for k in keys])
+    worst = 0.0
+    prev = None
+    for f2 in range(2 * (keys[0] + 1), 2 * (keys[-1] + 1) + 1):
+        bpy.context.scene.frame_set(f2 // 2, subframe=0.5 * (f2 % 2))
+        cur = [np.array(pb.matrix.to_quaternion()) for pb in obj.pose.bones]
+        if prev is not None:
+            worst = max(worst, max(float(np.degrees(2 * np.arccos(min(1.0, abs(float(np.dot(a, b))))))) for a, b in zip(prev, cur)))
+        prev = cur
+    out["worst_half_frame_step_deg"] = worst
+
+
 def scenario_all(out, zip_path, runs):
     """Install the extension, then every scenario in ``runs`` ([name, key, args]) in this one
     Blender process (each starts from factory settings); a failure is kept per scenario."""
@@ -454,6 +490,8 @@ def blender(tmp_path_factory, inputs):
             ("mixamo", "mixamo", {"bvh_keys": MIXAMO_KEYS, "clip_out": str(inputs["mixamo"])}),
             ("lafan1_bvh", "lafan1_bvh", {"bvh": str(REPO / "samples" / "walk_lafan1.bvh"), "keys": LAFAN1_KEYS,
                                           "model": str(PORTABLE)}),
+            ("quat_modifiers", "quat_modifiers", {"bvh": str(REPO / "samples" / "walk_lafan1.bvh"),
+                                                  "keys": LAFAN1_KEYS, "model": str(PORTABLE)}),
             ("bad", "bad", {"glb": str(inputs["glb"]), "corrupt": str(inputs["corrupt"])})]
     out = root / "all.json"
     p = subprocess.run([BLENDER_PY, __file__, "all", str(out), json.dumps({"zip_path": str(zips[0]), "runs": runs})],
@@ -608,6 +646,18 @@ def test_a_lafan1_bvh_imported_by_blender_fills_as_the_command_line(blender, tmp
     err = np.linalg.norm(w - gp, axis=-1)
     assert err.max() < 1e-2 * _height(gp), err.max()                                      # 1 % of body height
     assert err.mean() < 0.1, err.mean()
+
+
+def test_quaternion_keys_in_either_hemisphere_and_a_noise_modifier(blender):
+    """Keys stay where they were with a Noise modifier on the hips (it was read with the
+    noise and written under it again: keys up to 6.7 cm off); no bone spins between frames
+    where a key is stored in the other quaternion hemisphere than the fill reaching it
+    (177-180 deg at half frames before keys), found by QA."""
+    d = blender("quat_modifiers")
+    assert d["fill"] == [["FINISHED"], []], d["fill"]
+    before, after = np.array(d["before"]), np.array(d["after"])
+    assert np.abs(before - after).max() < 1e-3, np.abs(before - after).max()     # cm, the noise once
+    assert d["worst_half_frame_step_deg"] < 30.0, d["worst_half_frame_step_deg"]
 
 
 def test_bad_input_is_one_clear_report_and_changes_nothing(blender):
