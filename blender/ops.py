@@ -76,7 +76,8 @@ def _prepared(obj, scene):
 
 def _fill_clip(rig, data, clip, opts: Options, seed, sigma, progress=None):
     if not gaps_of(clip.keys):
-        raise InputError(f"{clip.source}: every frame from the first key to the last is a key; nothing to fill")
+        raise InputError(f"{clip.source}: every frame from the first key to the last is a key; nothing to fill "
+                         "(a fill's result keys every frame: assign the keyed action again to fill it anew)")
     lafan, rm = cli._to_lafan(clip, _rig_map(opts), clip.source)
     mapped = _mapped_bones(rig, rm)
     adapter.check_drivers_and_constraints(rig.obj, _with_ancestors(rig.obj, mapped))
@@ -108,6 +109,7 @@ def fill(obj, scene, opts: Options, replace: bool = False, progress=None):
     try:
         adapter.write_action(rig, target, data, out, data.frames)
         if target is not action:
+            target.use_fake_user = True          # kept on save like the variations, whatever is assigned later
             adapter.assign(obj, target)
     except BaseException:
         if target is not action:

@@ -427,7 +427,8 @@ def cmd_rigmap(a) -> int:
 
 def _model_options(p):
     p.add_argument("--model", default=None, help="a shipped model's name (usdinbetween models) or an ONNX file (default: the default shipped model)")
-    p.add_argument("--rig-map", default=None, help="preset name or JSON map (default: chosen by joint names)")
+    p.add_argument("--rig-map", default=None, help="preset name or JSON map (default: found from the rig's structure, "
+                   "joint names as hints)")
     p.add_argument("--sigma", type=float, default=0.0, help="target noise for variety (paper: 0.5; 0 = deterministic)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--no-blend", action="store_true", help="do not blend into the keys (neither the residual at each key nor its velocity)")
@@ -486,8 +487,9 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("convert-dataset", help="convert a folder tree of BVH files (or .tar.xz archives) onto LaFAN1")
     d.add_argument("src")
     d.add_argument("out")
-    d.add_argument("--rig", default="lafan1")
-    d.add_argument("--workers", type=int, default=None)
+    d.add_argument("--rig", default="lafan1", help="the input files' rig map: lafan1 / detected per file (default), a "
+                   "preset name, or a JSON map; the output is always LaFAN1 at 30 fps")
+    d.add_argument("--workers", type=int, default=None, help="processes (default: one per core)")
     d.add_argument("--progress", action="store_true", help="show the progress bar even when not on a terminal")
     d.add_argument("--keep-first-frame", action="store_true",
                    help="keep a leading reference-pose (T-pose) frame; by default it is detected and dropped")

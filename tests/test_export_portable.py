@@ -165,3 +165,19 @@ def test_shipped_portable_model_matches_the_int8_default(make_motion):
     out = [s.generate(s.start(rot[:10], root[:10], rot[40], root[40], 30)) for s in (s8, sp)]
     assert np.abs(out[0][0] - out[1][0]).max() < 5e-3          # quaternion components (measured 6.5e-4)
     assert np.abs(out[0][1] - out[1][1]).max() < 0.5           # root, cm, after 30 frames (measured 0.05)
+
+
+def test_the_readme_lists_the_portable_models_operators():
+    """An engine host checks op support against the README's list; it missed 8 of the graph's
+    26 operators (found by QA). The list is the graph's."""
+    import re
+    from pathlib import Path
+    onnx = pytest.importorskip("onnx")
+    repo = Path(__file__).resolve().parents[1]
+    p = repo / "runtime" / "models" / "default-portable.onnx"
+    if not p.is_file():
+        pytest.skip("runtime/models/default-portable.onnx is not installed")
+    text = (repo / "README.md").read_text()
+    listed = text[text.index("standard operators only, read from the graph:"):].split(").", 1)[0]
+    readme_ops = set(re.findall(r"`([A-Za-z0-9]+)`", listed))
+    assert readme_ops == {n.op_type for n in onnx.load(str(p)).graph.node}
