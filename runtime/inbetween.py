@@ -367,23 +367,18 @@ class Inbetweener:
             n, step = resample.gap_plan(a, b, clip.fps, st.fps)
             inner = np.arange(s, b)
             hold = hold_weight(rot[a], pos[a], rot[b], pos[b], parents)
-            if hold >= 1.0:   # an animator's hold: the keys say so
-                r_in, p_in = resample.sample_frames(rot[[a, b]], pos[[a, b]], (inner - a) / (b - a))
-                rot[s:b], pos[s:b] = r_in, p_in
-                valid[s:b] = True
-                report.holds.append((int(s), int(b - 1)))
-                if progress is not None:
-                    progress.update(1)
-                continue
-            if hold > 0.0:
+            if 0.0 < hold < 1.0:
                 report.notes.append(f"frames {s}-{b - 1}: keys {a} and {b} nearly the same pose: the fill is "
                                     f"{100 * hold:.0f} % their interpolation")
-            report.notes += gap_notes(a, b, pos[a, 0], pos[b, 0], clip.fps, n, st.max_transition)
-            if n == 0:   # keys closer than 1.5 model frames: nothing for the model to generate
+            if hold < 1.0:
+                report.notes += gap_notes(a, b, pos[a, 0], pos[b, 0], clip.fps, n, st.max_transition)
+            if hold >= 1.0 or n == 0:
+                # an animator's hold (the keys say so), or keys closer than 1.5 model frames:
+                # the keys' own interpolation, nothing for the model to generate
                 r_in, p_in = resample.sample_frames(rot[[a, b]], pos[[a, b]], (inner - a) / (b - a))
                 rot[s:b], pos[s:b] = r_in, p_in
                 valid[s:b] = True
-                report.interpolated.append((int(s), int(b - 1)))
+                (report.holds if hold >= 1.0 else report.interpolated).append((int(s), int(b - 1)))
                 if progress is not None:
                     progress.update(1)
                 continue

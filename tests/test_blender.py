@@ -334,13 +334,12 @@ def scenario_bad(out, glb, corrupt):
     out.update(res)
 
 
-def scenario_lafan1_bvh(out, bvh, keys, model=""):
-    """The LaFAN1 sample walk imported with Blender's own BVH importer (every bone gets a rest
-    orientation of its own, the armature object is a joint above the hips), its action
-    thinned to ``keys`` (Blender frames from 1), then filled."""
-    bpy = _bl_setup(30)
+def _bl_import_thinned_bvh(bpy, bvh, keys, **import_options):
+    """A BVH imported with Blender's own importer (metres), its action thinned to ``keys``
+    (Blender frames from 1): (armature object, action)."""
     from bl_ext.user_default.usdinbetween_blender import adapter
-    bpy.ops.import_anim.bvh(filepath=str(bvh), global_scale=0.01, update_scene_fps=True, update_scene_duration=True)
+    bpy.ops.import_anim.bvh(filepath=str(bvh), global_scale=0.01, update_scene_fps=True, update_scene_duration=True,
+                            **import_options)
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     bpy.context.view_layer.objects.active = obj
     act = obj.animation_data.action
@@ -349,6 +348,15 @@ def scenario_lafan1_bvh(out, bvh, keys, model=""):
         for kp in [kp for kp in fc.keyframe_points if int(round(kp.co[0])) not in keep][::-1]:
             fc.keyframe_points.remove(kp, fast=True)
         fc.update()
+    return obj, act
+
+
+def scenario_lafan1_bvh(out, bvh, keys, model=""):
+    """The LaFAN1 sample walk imported with Blender's own BVH importer (every bone gets a rest
+    orientation of its own, the armature object is a joint above the hips), its action
+    thinned to ``keys`` (Blender frames from 1), then filled."""
+    bpy = _bl_setup(30)
+    obj, _ = _bl_import_thinned_bvh(bpy, bvh, keys)
     bpy.context.scene.usdinbetween.model = model
     out["fill"] = _bl_run(bpy, "fill", replace=False)
     out["bones"] = [pb.name for pb in obj.pose.bones]
@@ -363,16 +371,8 @@ def scenario_quat_modifiers(out, bvh, keys, model=""):
     import numpy as np
     bpy = _bl_setup(30)
     from bl_ext.user_default.usdinbetween_blender import adapter
-    bpy.ops.import_anim.bvh(filepath=str(bvh), global_scale=0.01, rotate_mode="QUATERNION", update_scene_fps=True,
-                            update_scene_duration=True)
-    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    bpy.context.view_layer.objects.active = obj
-    act = obj.animation_data.action
-    keep = {k + 1 for k in keys}
+    obj, act = _bl_import_thinned_bvh(bpy, bvh, keys, rotate_mode="QUATERNION")
     for fc in adapter._fcurves(act, obj):
-        for kp in [kp for kp in fc.keyframe_points if int(round(kp.co[0])) not in keep][::-1]:
-            fc.keyframe_points.remove(kp, fast=True)
-        fc.update()
         if fc.data_path.endswith("location") and fc.array_index == 2 and '"Hips"' in fc.data_path:
             noise = fc.modifiers.new("NOISE")
             noise.strength = 0.2
