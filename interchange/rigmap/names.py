@@ -9,6 +9,10 @@ from importlib import resources
 
 from ..errors import RigMapError
 
+# A joint or End Site name that marks where a chain ends, not a joint of the body (Mixamo's
+# HeadTop_End, 3ds Max's ... Nub, a "_tip" or "_top")
+END_MARKER = re.compile(r"(end|nub|top|tip|site)$", re.I)
+
 # The LaFAN1 joints a rig must have to be mapped at all (interchange.md §3.3).
 REQUIRED = ["Hips", "Head", "LeftUpLeg", "LeftLeg", "LeftFoot", "RightUpLeg", "RightLeg", "RightFoot",
             "LeftArm", "LeftForeArm", "LeftHand", "RightArm", "RightForeArm", "RightHand"]

@@ -9,12 +9,11 @@ with no mapped bone keep their local rotation relative to the parent.
 """
 from __future__ import annotations
 
-import re
-
 import numpy as np
 
 from .. import quat
 from ..kinematics import fk
+from .names import END_MARKER
 
 # Canonical direction of the bone that leaves each LaFAN1 joint, in the T-pose.
 UP, DOWN, FWD = (0.0, 1.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, 1.0)
@@ -74,9 +73,6 @@ def body_frame(gpos: np.ndarray, hips: int, head: int, left_hip: int, right_hip:
     return quat.inv(body)
 
 
-_END_MARKER = re.compile(r"(end|nub|top|tip|site)$", re.I)
-
-
 def _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forward=None, names=None) -> np.ndarray:
     """The bone direction, in its own axes, of a joint that ends a chain of the map (hand,
     head, toe): its End Site; else its one child joint (Mixamo's ToeBase > Toe_End, Head >
@@ -99,7 +95,7 @@ def _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forw
         child = np.asarray(offsets[kids[0]], float)
         incoming = quat.inv_rotate(local_rot[j], off) if n > 1e-9 else child
         cos = float(np.dot(child, incoming) / (np.linalg.norm(child) * max(np.linalg.norm(incoming), 1e-12)))
-        if (names is not None and _END_MARKER.search(names[kids[0]])) or cos > np.cos(np.radians(45.0)):
+        if (names is not None and END_MARKER.search(names[kids[0]])) or cos > np.cos(np.radians(45.0)):
             return child
     if n > 1e-9 and np.abs(off).max() / n > np.cos(np.radians(5.0)):
         return off

@@ -42,7 +42,6 @@ from . import names as nm
 
 SIDES = ("Left", "Right")
 _TWISTY = re.compile(r"twist|roll|share|helper|adj|corr|bend2|\.0\d\d$|_\d\d$", re.I)
-_MARKER = re.compile(r"(end|nub|top|tip|_end|site)$", re.I)
 _FACE_WORDS = {"facial", "face", "jaw", "eye", "eyes", "teeth", "tongue", "brow", "brows", "lip", "lips", "cheek",
                "cheeks", "nose"}
 
@@ -292,7 +291,7 @@ def _parse_arm(rig: _Rig, start):
         if hand >= 3 and j not in rig.end and not rig.children[j]:
             last = np.linalg.norm(P[path[hand]] - P[path[hand - 1]])
             prev = np.linalg.norm(P[path[hand - 1]] - P[path[hand - 2]])
-            if last < 0.5 * prev or _MARKER.search(rig.names[j]):
+            if last < 0.5 * prev or nm.END_MARKER.search(rig.names[j]):
                 hand -= 1
                 reason = "end of the arm chain (before an end marker)"
     if hand < 2:
@@ -325,7 +324,7 @@ def _parse_head(rig: _Rig, start, leg, up):
         seg = np.linalg.norm(rig.P[last] - rig.P[K[-2]])
         # a head-top marker: by its name (Mixamo's HeadTop_End is a JOINT with an End Site
         # of its own in BVH), or a leaf with no End Site too far above (LaFAN1's neck is 0.14 leg)
-        if _MARKER.search(rig.names[last]) or (last not in rig.end and seg > 0.18 * leg):
+        if nm.END_MARKER.search(rig.names[last]) or (last not in rig.end and seg > 0.18 * leg):
             K = K[:-1]
     head = JointMatch(K[-1], 0.95, "top of the neck chain from the chest (its first fork or leaf)")
     neck = (JointMatch(K[0], 0.9, f"first joint above the chest ({len(K) - 1} neck joint(s))") if len(K) >= 2
