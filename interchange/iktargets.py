@@ -16,19 +16,7 @@ import numpy as np
 
 from . import quat
 from .kinematics import fk
-
-
-def _descendants(parents, j: int) -> set[int]:
-    out, stack = set(), [j]
-    children = [[] for _ in parents]
-    for c, p in enumerate(parents):
-        if p >= 0:
-            children[p].append(c)
-    while stack:
-        for c in children[stack.pop()]:
-            out.add(c)
-            stack.append(c)
-    return out
+from .skeleton import ancestors, descendants
 
 
 def find_targets(keyed_rot, keyed_pos, parents, hips: int, body: set[int], tol: float = 0.015) -> dict:
@@ -36,11 +24,8 @@ def find_targets(keyed_rot, keyed_pos, parents, hips: int, body: set[int], tol: 
     ``hips`` that lie within ``tol`` times the body's size of one joint of ``body`` at some
     of the given (key) frames; ``on`` says at which."""
     parents = np.asarray(parents)
-    below = _descendants(parents, hips)
-    above, a = set(), int(parents[hips])
-    while a >= 0:
-        above.add(a)
-        a = int(parents[a])
+    below = descendants(parents, hips)
+    above = set(ancestors(parents, hips))
     _, P = fk(keyed_rot, keyed_pos, parents)
     cand = [j for j in range(len(parents)) if j not in below and j not in above and j != hips]
     body = sorted(b for b in body if b in below or b == hips)
@@ -89,7 +74,7 @@ def follow_targets(rotations, positions, keyed_rot, keyed_pos, keys, parents, ta
         want_r[f, j] = quat.mul(G[f, b], r[f])
         want_p[f, j] = P[f, b] + quat.rotate(G[f, b], p[f])
         follows[j] = f
-    for j in sorted(targets, key=lambda j: _depth(parents, j)):          # parents first
+    for j in sorted(targets, key=lambda j: len(ancestors(parents, j))):          # parents first
         p, f = parents[j], follows[j]
         if p < 0:
             rot[f, j], pos[f, j] = want_r[f, j], want_p[f, j]
@@ -97,10 +82,3 @@ def follow_targets(rotations, positions, keyed_rot, keyed_pos, keys, parents, ta
             rot[f, j] = quat.inv_mul(want_r[f, p], want_r[f, j])
             pos[f, j] = quat.inv_rotate(want_r[f, p], want_p[f, j] - want_p[f, p])
     return rot, pos
-
-
-def _depth(parents, j: int) -> int:
-    d = 0
-    while parents[j] >= 0:
-        j, d = int(parents[j]), d + 1
-    return d

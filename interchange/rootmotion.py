@@ -18,15 +18,7 @@ import numpy as np
 
 from . import quat
 from .kinematics import fk
-
-
-def chain_above(parents, joint: int) -> list[int]:
-    """The ancestors of ``joint``, root first."""
-    out, a = [], int(parents[joint])
-    while a >= 0:
-        out.append(a)
-        a = int(parents[a])
-    return out[::-1]
+from .skeleton import ancestors
 
 
 def follow_between_keys(rotations: np.ndarray, positions: np.ndarray, keyed_rot: np.ndarray, keyed_pos: np.ndarray,
@@ -43,7 +35,7 @@ def follow_between_keys(rotations: np.ndarray, positions: np.ndarray, keyed_rot:
     key has them there (a BVH joint with no position channels), not when the keys merely
     agree (a UE pelvis keyed at one height rode the root off the ground, found by review)."""
     rot, pos = np.array(rotations, dtype=np.float64), np.array(positions, dtype=np.float64)
-    above = chain_above(parents, hips)
+    above = ancestors(parents, hips)
     kidx = np.flatnonzero(keys)
     if not above or len(kidx) == 0:
         return rot, pos

@@ -76,6 +76,29 @@ class Skeleton:
         return Skeleton(**d)
 
 
+def ancestors(parents, j: int) -> list[int]:
+    """The joints above ``j`` in a parents array, root first (``j`` itself left out)."""
+    out, a = [], int(parents[j])
+    while a >= 0:
+        out.append(a)
+        a = int(parents[a])
+    return out[::-1]
+
+
+def descendants(parents, j: int) -> set[int]:
+    """Every joint below ``j`` in a parents array (``j`` itself left out)."""
+    children = [[] for _ in parents]
+    for c, p in enumerate(parents):
+        if p >= 0:
+            children[p].append(c)
+    below, stack = set(), [j]
+    while stack:
+        for c in children[stack.pop()]:
+            below.add(c)
+            stack.append(c)
+    return below
+
+
 @lru_cache(maxsize=1)
 def _lafan1_json() -> dict:
     text = resources.files("usdinbetween.interchange").joinpath("data/lafan1_skeleton.json").read_text()

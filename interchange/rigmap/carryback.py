@@ -15,7 +15,8 @@ import numpy as np
 from .. import quat
 from ..clip import Clip
 from ..iktargets import find_targets, follow_targets
-from ..rootmotion import chain_above, follow_between_keys
+from ..rootmotion import follow_between_keys
+from ..skeleton import ancestors
 from .rigmap import RigMap, check_output
 
 
@@ -33,7 +34,7 @@ def onto_rig(filled: Clip, rm: RigMap | None, original: Clip) -> Clip:
         mapped = {j for j in rm.mapping.values() if j is not None} | {hips}
         # only joints with no mapped joint below them: slerping one inside a mapped chain
         # (UE5 spine_02/04, neck_02) would move everything the model placed above it
-        above = {a for m in mapped for a in chain_above(par, m)}
+        above = {a for m in mapped for a in ancestors(par, m)}
         extra = [j for j in range(len(original.skeleton)) if j not in mapped and j not in above]
         kidx = np.flatnonzero(original.keys)
         if extra and len(kidx) > 1:

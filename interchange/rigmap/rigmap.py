@@ -23,7 +23,7 @@ from .. import quat, upaxis
 from ..clip import Clip
 from ..errors import InputError, RigMapError
 from ..kinematics import fk, local_from_global_rotations
-from ..skeleton import Skeleton, lafan1
+from ..skeleton import Skeleton, ancestors, lafan1
 from . import names as nm
 from . import restcarry
 from .reference import globals_from_axes, reference_globals
@@ -289,13 +289,9 @@ class RigMap:
                 a, j = m.get(side + upper), m.get(side + lower)
                 if a is None or j is None:
                     continue
-                j = src.parents[j]
-                inside = []
-                while j >= 0 and j != a:
-                    inside.append(int(j))
-                    j = src.parents[j]
-                if j == a:
-                    out.update(inside)
+                up = ancestors(src.parents, j)
+                if a in up:
+                    out.update(up[up.index(a) + 1:])
         return out
 
     def lafan1_parent(self, name: str) -> str | None:
@@ -367,7 +363,7 @@ class RigMap:
         t = m.get(side + "Toe")
         if t is not None:
             return p[t] - p[f]
-        kids = [j for j in range(len(src)) if src.parents[j] == f]
+        kids = src.children(f)
         if kids:
             return p[kids[0]] - p[f]
         ends = src.end_sites.get(f) if src.end_sites else None
@@ -579,36 +575,27 @@ def check_output(rm: RigMap, out: Clip, lafan: Clip, where: str = "", tolerance:
     height. Returns the worst excess (fraction of body height, <= tolerance)."""
     if not out.skeleton.same_topology(rm.source) or not lafan.skeleton.same_topology(rm.target) or out.num_frames != lafan.num_frames:
         raise RigMapError(f"{where or 'output'}: the clip to check is not the rig map's source clip of the same length")
-    scale = rm.scale
-    if rm.turned is not None or rm.rest_carry is not None:   # compared as it was carried: on LaFAN1's axes, cm, Y up
-        on_lafan = rm._unturn(out) if rm.turned is not None else restcarry.to_lafan1(rm.rest_carry, out, rm.target)
-        if rm.rest_carry is not None:        # LaFAN1's joints, checked on LaFAN1
-            q = upaxis.clip_up_rotation(on_lafan, 0, rm.target.index("Head"))
-            if q is not None:
-                on_lafan = upaxis.turn_clip(on_lafan, q)
-            _, ps = fk(on_lafan.rotations, on_lafan.positions, rm.target.parents)
-            _, pl = fk(lafan.rotations, lafan.positions, rm.target.parents)
-            err = np.linalg.norm(ps - pl, axis=-1)
-            H = rm.body_height or 1.0
-            t, k = np.unravel_index(int(np.argmax(err)), err.shape)
-            if err[t, k] / H > tolerance:
-                raise RigMapError(f"{where or 'output'}: after carrying the result back onto the rig, joint "
-                                  f"{rm.source.names[rm.rest_carry.idx[k]]!r} is {err[t, k]:.1f} cm from the model's pose "
-                                  f"at frame {t}; the rig map is wrong for this rig. Check it with `usdinbetween rigmap FILE`")
-            return float(err.max() / H)
-        out, scale = on_lafan, 1.0
-        q = upaxis.clip_up_rotation(out, 0, rm.target.index("Head"))
-    else:
-        q = rm.up_rotation(out)              # a Z-up rig's clip is compared turned Y up, as it was mapped
-    if q is not None:
-        out = upaxis.turn_clip(out, q)
-    _, ps = fk(out.rotations, out.positions, rm.source.parents)
-    _, pl = fk(lafan.rotations, lafan.positions, rm.target.parents)
     names = [n for n, j in rm.mapping.items() if j is not None]
     src = np.array([rm.mapping[n] for n in names])
     tgt = np.array([rm.target.index(n) for n in names])
-    err = np.linalg.norm(ps[:, src] * scale - pl[:, tgt], axis=-1)  # (T, K)
-    allow = np.array([rm.bounds.get(n, 0.0) for n in names])
+    _, pl = fk(lafan.rotations, lafan.positions, rm.target.parents)
+    if rm.rest_carry is not None:            # LaFAN1's joints, checked on LaFAN1, as carried (cm, Y up)
+        on = rm.to_lafan1(out)
+        _, ps = fk(on.rotations, on.positions, rm.target.parents)
+        err = np.linalg.norm(ps[:, tgt] - pl[:, tgt], axis=-1)
+        allow = np.zeros(len(names))
+    else:
+        scale = rm.scale
+        if rm.turned is not None:            # compared as it was carried: on LaFAN1's axes, in cm, Y up
+            out, scale = rm._unturn(out), 1.0
+            q = upaxis.clip_up_rotation(out, 0, rm.target.index("Head"))
+        else:
+            q = rm.up_rotation(out)          # a Z-up rig's clip is compared turned Y up, as it was mapped
+        if q is not None:
+            out = upaxis.turn_clip(out, q)
+        _, ps = fk(out.rotations, out.positions, rm.source.parents)
+        err = np.linalg.norm(ps[:, src] * scale - pl[:, tgt], axis=-1)  # (T, K)
+        allow = np.array([rm.bounds.get(n, 0.0) for n in names])
     H = rm.body_height or 1.0
     excess = (err - allow[None]) / H
     t, k = np.unravel_index(int(np.argmax(excess)), excess.shape)
