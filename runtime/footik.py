@@ -368,8 +368,7 @@ def keep_above_floor(rot, root, offsets, parents, floor: float, editable=None, m
                                             global_rotation(r, parents, hip), global_rotation(r, parents, knee),
                                             r[:, hip], r[:, knee])
         r[:, foot] = quat.mul(quat.inv(global_rotation(r, parents, knee)), foot_g)
-        rot[f] = quat.normalize(r)
-        gpos[f] = global_positions(rot[f], lp, parents)
+        rot[f] = quat.normalize(r)      # the other leg's joints do not move: gpos stays valid for it
     return rot
 
 
