@@ -505,23 +505,27 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
     if twice is not None:   # UsdSkel keeps the last; an engine reading the first saw a pop into every gap (QA)
         raise InputError(f"{where}: its joints list {twice!r} twice; list each joint once")
 
-    def sample(attr, width):
-        if not attr.HasValue():
-            return None
-        # the authored samples first: a bad one is named at its own time code (checked on the
-        # interpolated frames, a NaN key at 70 was reported at 41, found by QA)
+    def bad_values(a, width):
+        bad = ~np.isfinite(a).all(axis=-1)
+        if width == 4:
+            bad |= np.abs(np.linalg.norm(np.where(np.isfinite(a), a, 0.0), axis=-1) - 1.0) > _UNIT_TOL
+        return bad
+
+    def name_authored_bad(attr, width):
+        """Raise naming the authored sample behind a bad frame, at its own time code (found on
+        the interpolated frames, a NaN key at 70 was reported at 41, found by QA)."""
         for tc in attr.GetTimeSamples():
             v = attr.Get(tc)
             a = np.asarray(v, dtype=np.float64) if v is not None else np.empty((0, width))
-            if a.shape == (len(anim_tokens), width):
-                bad = ~np.isfinite(a).all(axis=-1)
-                if width == 4:
-                    bad |= np.abs(np.linalg.norm(np.where(np.isfinite(a), a, 0.0), axis=-1) - 1.0) > _UNIT_TOL
-                if bad.any():
-                    j = int(np.argmax(bad))
-                    what = "non-finite" if not np.isfinite(a[j]).all() else f"non-unit (|q| = {np.linalg.norm(a[j]):.4g})"
-                    noun = "rotation" if width == 4 else attr.GetName().rstrip("s")
-                    raise InputError(f"{where}: {what} {noun} at time code {tc:g}, joint {anim_tokens[j]!r}")
+            if a.shape == (len(anim_tokens), width) and bad_values(a, width).any():
+                j = int(np.argmax(bad_values(a, width)))
+                what = "non-finite" if not np.isfinite(a[j]).all() else f"non-unit (|q| = {np.linalg.norm(a[j]):.4g})"
+                noun = "rotation" if width == 4 else attr.GetName().rstrip("s")
+                raise InputError(f"{where}: {what} {noun} at time code {tc:g}, joint {anim_tokens[j]!r}")
+
+    def sample(attr, width):
+        if not attr.HasValue():
+            return None
         out = np.empty((T, len(anim_tokens), width), dtype=np.float64)
         for f, tc in enumerate(times):
             v = attr.Get(Usd.TimeCode(tc))
@@ -530,6 +534,8 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
                 raise InputError(f"{where}: {attr.GetName()} has {len(a)} values at time {tc:g} "
                                  f"for {len(anim_tokens)} joints")
             out[f] = a
+        if bad_values(out, width).any():   # only then are the authored samples read again
+            name_authored_bad(attr, width)
         return out
 
     try:
