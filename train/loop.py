@@ -641,19 +641,40 @@ class Trainer:
                 raise KeyboardInterrupt if stop[0] == signal.SIGINT else fileio.Terminated()
 
 
-class _signals_between_iterations:
+class _StopSignals:
+    """SIGINT and SIGTERM go to ``handler`` inside the block (main thread only); the handlers
+    before it are put back after."""
+
+    def __init__(self, handler):
+        self.handler, self.old = handler, {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.old[sig] = signal.getsignal(sig)
+                signal.signal(sig, self.handler)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, h in self.old.items():
+            signal.signal(sig, h if h is not None else signal.SIG_DFL)
+        self.old = {}
+        return False
+
+
+class _signals_between_iterations(_StopSignals):
     """Ctrl-C and SIGTERM during an iteration stop the loop after it, so the checkpoint
     saved then is a whole iteration's (weights, optimisers and random states agree: a
     resumed run goes on exactly as an uninterrupted one). Interrupted inside an iteration,
     the random states had already moved on and the resumed run drifted (found by QA). A
-    second signal stops at once."""
+    second signal stops at once. The block gets the list of signals noted."""
+
+    def __init__(self):
+        super().__init__(self._note)
+        self.stop = []
 
     def __enter__(self):
-        self.stop, self.old = [], {}
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self.old[sig] = signal.getsignal(sig)
-                signal.signal(sig, self._note)
+        super().__enter__()
         return self.stop
 
     def _note(self, signum, frame):
@@ -661,12 +682,6 @@ class _signals_between_iterations:
             self.__exit__(None, None, None)
             raise _StopNow(KeyboardInterrupt() if signum == signal.SIGINT else fileio.Terminated())
         self.stop.append(signum)
-
-    def __exit__(self, *exc):
-        for sig, h in self.old.items():
-            signal.signal(sig, h if h is not None else signal.SIG_DFL)
-        self.old = {}
-        return False
 
 
 class _StopNow(BaseException):
@@ -679,20 +694,9 @@ class _StopNow(BaseException):
         self.original = original
 
 
-class _signals_ignored:
+def _signals_ignored() -> _StopSignals:
     """SIGINT and SIGTERM ignored while the final checkpoint is written."""
-
-    def __enter__(self):
-        self.old = {}
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self.old[sig] = signal.getsignal(sig)
-                signal.signal(sig, signal.SIG_IGN)
-
-    def __exit__(self, *exc):
-        for sig, h in self.old.items():
-            signal.signal(sig, h if h is not None else signal.SIG_DFL)
-        return False
+    return _StopSignals(signal.SIG_IGN)
 
 
 def _truncate_metrics(path: Path, it: int) -> None:
