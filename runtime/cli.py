@@ -38,44 +38,38 @@ def _write(clip, path, **kw):
 def parse_keys(spec: str, n_frames: int, where: str):
     """``--keys``: a stride (``30``: every 30th frame and the last) or a list of frames and
     ranges (``0-9,40,70``)."""
+    import re
     import numpy as np
     from usdinbetween.interchange.errors import InputError
     keys = np.zeros(n_frames, dtype=bool)
-    spec = spec.strip()
+    spec = re.sub(r"\s+", "", spec)                          # "0, 40" as "0,40"
     if not spec:
         raise InputError(f"{where}: --keys is empty; give a stride (30) or frames (0-9,40,70)")
-    import re
-    spec = re.sub(r"\s+", "", spec)                          # "0, 40" as "0,40"
     if not re.fullmatch(r"[0-9]+(-[0-9]+)?(,[0-9]+(-[0-9]+)?)*", spec, re.ASCII):
         # '+30' was one key at 30 and '1-' one key at 1: the rest of the capture silently held (QA)
         raise InputError(f"{where}: --keys {spec!r} is neither a stride nor a list like 0-9,40,70 "
                          "(digits, commas and ranges a-b only)")
-    try:
-        if spec.isdigit():
-            stride = int(spec)
-            if stride < 1:
-                raise InputError(f"{where}: --keys {spec}: a stride is at least 1 (a lone number is a stride: --keys 30 "
-                                 f"keys every 30th frame; keys at frames are a list: --keys 0,40)")
-            keys[::stride] = True
-            keys[-1] = True
-            return keys
-        last = -1
-        for part in spec.split(","):
-            a, _, b = part.partition("-")
-            lo, hi = int(a), int(b) if b else int(a)
-            if lo > hi:
-                raise InputError(f"{where}: --keys range {part!r} is out of order")
-            if lo < 0 or hi >= n_frames:
-                raise InputError(f"{where}: --keys frame {part!r} is outside the clip's {n_frames} frames")
-            if lo <= last:
-                raise InputError(f"{where}: --keys {part!r} repeats or comes before frame {last}; "
-                                 f"list key frames once, in increasing order")
-            keys[lo:hi + 1] = True
-            last = hi
-    except InputError:
-        raise
-    except ValueError:
-        raise InputError(f"{where}: --keys {spec!r} is neither a stride nor a list like 0-9,40,70") from None
+    if spec.isdigit():
+        stride = int(spec)
+        if stride < 1:
+            raise InputError(f"{where}: --keys {spec}: a stride is at least 1 (a lone number is a stride: --keys 30 "
+                             f"keys every 30th frame; keys at frames are a list: --keys 0,40)")
+        keys[::stride] = True
+        keys[-1] = True
+        return keys
+    last = -1
+    for part in spec.split(","):
+        a, _, b = part.partition("-")
+        lo, hi = int(a), int(b) if b else int(a)
+        if lo > hi:
+            raise InputError(f"{where}: --keys range {part!r} is out of order")
+        if hi >= n_frames:
+            raise InputError(f"{where}: --keys frame {part!r} is outside the clip's {n_frames} frames")
+        if lo <= last:
+            raise InputError(f"{where}: --keys {part!r} repeats or comes before frame {last}; "
+                             f"list key frames once, in increasing order")
+        keys[lo:hi + 1] = True
+        last = hi
     return keys
 
 
