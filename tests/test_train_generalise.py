@@ -290,3 +290,22 @@ def test_time_warped_batches_are_valid_motion(dataset, tmp_path):
         off = (p[:, None, None] - plain[None]).abs().amax(dim=(-1, -2)).flatten(1).amin(1)
         assert float(off.min()) > 1e-3
     assert torch.isfinite(p).all()
+
+
+def test_tta_clamp_option_reaches_the_embedding_the_metadata_and_resume(dataset, tmp_path):
+    import torch
+    from usdinbetween.train.export import generator_from_checkpoint, metadata
+    from usdinbetween.train.model import tta_embedding
+    # the paper's clamp (25): 30 and 40 frames ahead look the same; with 48 they differ
+    t = torch.tensor([30.0, 40.0])
+    assert torch.equal(*tta_embedding(t, 16, 25.0))
+    assert not torch.allclose(*tta_embedding(t, 16, 48.0))
+    with pytest.raises(InputError, match="--tta-clamp must be at least 1"):
+        _train(dataset, tmp_path / "bad", "--iterations", "1", "--tta-clamp", "0")
+    run = tmp_path / "c48"
+    assert _train(dataset, run, "--iterations", "2", "--tta-clamp", "48") == 0
+    ck = loop.load_checkpoint(run / "checkpoint.pt")
+    assert ck["model_config"]["tta_clamp"] == 48
+    assert metadata(generator_from_checkpoint(ck), ck)["tta_clamp"] == 48
+    with pytest.raises(InputError, match="--tta-clamp 25"):
+        _train(dataset, run, "--iterations", "3", "--tta-clamp", "25")

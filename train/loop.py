@@ -748,6 +748,9 @@ def parse_args(argv):
                          "also carries on the current velocity (velocity; not in the paper)")
     ap.add_argument("--base-decay", type=float, default=m.base_decay,
                     help="with --delta-base velocity: share of the current velocity kept, times 1 - 1/tta")
+    ap.add_argument("--tta-clamp", type=int, default=m.tta_clamp,
+                    help="time-to-arrival embedding constant beyond this many frames (paper: 25); a larger value "
+                         "tells the generator how far the target is on long transitions (not in the paper)")
     return ap.parse_args(argv)
 
 
@@ -761,7 +764,7 @@ def check_resume(cfg: "TrainConfig", a, given: set[str], where) -> None:
     model_flags = {"hidden": ("hidden", a.hidden), "no_tta": ("use_tta", not a.no_tta),
                    "no_noise": ("use_noise", not a.no_noise), "no_zscore": ("zscore", not a.no_zscore),
                    "delta_interp": ("delta_interp", a.delta_interp), "delta_base": ("delta_base", a.delta_base),
-                   "base_decay": ("base_decay", a.base_decay)}
+                   "base_decay": ("base_decay", a.base_decay), "tta_clamp": ("tta_clamp", a.tta_clamp)}
     changed = []
     for name in sorted(given - RESUME_OVERRIDES - {"iterations", "minutes", "data", "cache", "run", "init"}):
         if name in model_flags:
@@ -781,7 +784,7 @@ def check_resume(cfg: "TrainConfig", a, given: set[str], where) -> None:
 
 def _check_ranges(a) -> None:
     """Numbers that must be positive, refused before anything is written."""
-    for name in ("batch", "hidden", "iterations", "window", "trans_min", "trans_max", "n_past", "threads"):
+    for name in ("batch", "hidden", "iterations", "window", "trans_min", "trans_max", "n_past", "threads", "tta_clamp"):
         least = 0 if name in ("threads", "iterations") else 1     # 0 iterations: an export of the start point
         v = getattr(a, name, None)
         if v is not None and isinstance(v, (int, float)) and v < least:
@@ -817,7 +820,8 @@ def main(argv=None) -> int:
         cfg = TrainConfig(**{f.name: getattr(a, f.name) for f in fields(TrainConfig)
                              if f.name not in ("model", "betas") and hasattr(a, f.name)})
         mc = ModelConfig(hidden=a.hidden, use_tta=not a.no_tta, use_noise=not a.no_noise, zscore=not a.no_zscore,
-                         delta_interp=a.delta_interp, delta_base=a.delta_base, base_decay=a.base_decay)
+                         delta_interp=a.delta_interp, delta_base=a.delta_base, base_decay=a.base_decay,
+                         tta_clamp=a.tta_clamp)
         if a.delta_base != "linear" and not a.delta_interp:
             raise InputError(f"--delta-base {a.delta_base} needs --delta-interp")
         if not (0.0 <= a.base_decay < 1.0):
