@@ -41,7 +41,7 @@ from usdinbetween.interchange.skeleton import lafan1
 
 from usdinbetween.runtime import stepper
 
-from .model import FEATURE_LAYOUT_VERSION, PLU, Generator, ModelConfig
+from .model import FEATURE_LAYOUT_VERSION, NJ, PLU, Generator, ModelConfig
 
 # the contract's names are the runtime's (one place): contract 2 adds prev_rot for the velocity base step
 CONTRACT_VERSION = 1
@@ -122,6 +122,49 @@ class StepModule(torch.nn.Module):
         return q, r, ct, h, c
 
 
+class MirrorStepModule(StepModule):
+    """The step of a mirror-averaged model (``export --mirror-average``, not in the paper): the
+    generator steps the frame and its mirror image (reflected across the canonical XY plane,
+    left and right swapped: the training's mirror augmentation) as two LSTM streams, and the
+    step's output is the mean of the two predictions, the second mirrored back (quaternions
+    sign-aligned and renormalised, contacts with the feet swapped back). The host feeds the
+    mean back, so both streams go on from the same frame; ``h`` / ``c`` hold both streams
+    side by side, (B, 2H), and the metadata's ``hidden`` says 2H. The output is exactly
+    mirror-symmetric: a mirrored input gives the mirrored output."""
+
+    def __init__(self, gen: Generator):
+        super().__init__(gen)
+        from .loop import mirror_tables
+        self.register_buffer("swap", torch.tensor(mirror_tables(), dtype=torch.long))
+        self.register_buffer("qsign", torch.tensor([1.0, -1.0, -1.0, 1.0]))
+        self.register_buffer("psign", torch.tensor([1.0, 1.0, -1.0]))
+        self.register_buffer("cswap", torch.tensor([2, 3, 0, 1], dtype=torch.long))
+
+    def _mq(self, q):
+        return q.index_select(1, self.swap) * self.qsign
+
+    def forward(self, rot, root, prev_root, contacts, target_rot, target_root, tta, noise, h, c, prev_rot=None):
+        H = self.gen.cfg.hidden
+        both = lambda a, b: torch.cat([a, b], 0)
+        hs, cs = h.reshape(-1, 2, H), c.reshape(-1, 2, H)
+        q, r, ct, h2, c2, _ = self.gen.step(
+            both(rot, self._mq(rot)), both(root, root * self.psign), both(prev_root, prev_root * self.psign),
+            both(contacts, contacts.index_select(1, self.cswap)), both(target_rot, self._mq(target_rot)),
+            both(target_root, target_root * self.psign), both(tta, tta), both(noise, noise),
+            both(hs[:, 0], hs[:, 1]), both(cs[:, 0], cs[:, 1]),
+            prev_rot=None if prev_rot is None else both(prev_rot, self._mq(prev_rot)))
+        q, r, ct = q.reshape(2, -1, NJ, 4), r.reshape(2, -1, 3), ct.reshape(2, -1, 4)
+        q1, q2 = q[0], self._mq(q[1])
+        q2 = torch.where((q1 * q2).sum(-1, keepdim=True) < 0, -q2, q2)
+        qm = q1 + q2
+        qm = qm / torch.linalg.norm(qm, dim=-1, keepdim=True).clamp_min(1e-8)
+        rm = 0.5 * (r[0] + r[1] * self.psign)
+        cm = 0.5 * (ct[0] + ct[1].index_select(1, self.cswap))
+        h2, c2 = h2.reshape(2, -1, H), c2.reshape(2, -1, H)
+        return (qm, rm, cm, torch.stack([h2[0], h2[1]], 1).reshape(-1, 2 * H),
+                torch.stack([c2[0], c2[1]], 1).reshape(-1, 2 * H))
+
+
 def generator_from_checkpoint(ck: dict) -> Generator:
     sk = lafan1()
     mc = ModelConfig.from_dict(ck.get("model_config") or ck["config"]["model"])
@@ -158,6 +201,8 @@ def metadata(gen: Generator, ck: dict | None = None, extra: dict | None = None) 
     return meta
 
 
+MIRROR_AVERAGE = ("each step is the mean of the generator's prediction and its prediction for the mirror image "
+                  "(left and right swapped), mirrored back; h and c hold the two LSTM streams side by side")
 INT8_LSTM = "int8 LSTM weights (per-tensor symmetric, onnxruntime DynamicQuantizeLSTM); the rest float32"
 
 
@@ -334,7 +379,7 @@ def _same_ops_down_to(m, opset: int) -> bool:
 
 
 def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bool = False,
-                portable: bool = False) -> None:
+                portable: bool = False, mirror_average: bool = False) -> None:
     """Export the step graph of ``gen`` to ``path``. ``portable``: standard operators only,
     float32, opset :data:`PORTABLE_OPSET` (checked by :func:`check_portable`)."""
     import onnx
@@ -344,7 +389,7 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bo
         opset = PORTABLE_OPSET
         meta = dict(meta, portable={"opset": PORTABLE_OPSET, "source": "checkpoint"})
     gen = gen.eval()
-    B, H = 2, gen.cfg.hidden
+    B, H = 2, gen.cfg.hidden * (2 if mirror_average else 1)
     q = torch.zeros(B, 22, 4)
     q[..., 0] = 1
     args = (q, torch.zeros(B, 3), torch.zeros(B, 3), torch.zeros(B, 4), q.clone(), torch.ones(B, 3),
@@ -356,7 +401,7 @@ def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bo
     path = Path(path)
     with _temp_onnx(path) as tmp:
         with torch.no_grad():
-            torch.onnx.export(StepModule(gen), args, tmp, input_names=names, output_names=OUTPUTS,
+            torch.onnx.export((MirrorStepModule if mirror_average else StepModule)(gen), args, tmp, input_names=names, output_names=OUTPUTS,
                               dynamic_axes=dyn, opset_version=opset, dynamo=False)
         m = onnx.load(tmp)
         keep_contract_inputs(m, args, names)
@@ -386,6 +431,9 @@ def main(argv=None) -> int:
                     help="convert this exported model (e.g. the int8 default) to a portable one, "
                          "without its checkpoint (implies --portable)")
     ap.add_argument("--hidden", type=int, default=None, help="refuse the export unless the checkpoint has this LSTM width")
+    ap.add_argument("--mirror-average", action="store_true",
+                    help="each step averages the prediction with the mirror image's (two LSTM streams, state "
+                         "width 2x the LSTM's; exactly left-right symmetric; not in the paper)")
     ap.add_argument("--int8-lstm", action="store_true",
                     help="store the LSTM weights as int8 (about 2x faster steps; measure quality with bench)")
     a = ap.parse_args(argv)
@@ -407,6 +455,9 @@ def main(argv=None) -> int:
         raise InputError(f"{a.output}: output would overwrite the checkpoint")
     extra = {"weights": INT8_LSTM} if a.int8_lstm else {
         "weights": f"float32 (standard ONNX LSTM, opset {PORTABLE_OPSET})" if a.portable else "float32"}
-    export_onnx(gen, a.output, metadata(gen, ck, extra), int8_lstm=a.int8_lstm, portable=a.portable)
+    if a.mirror_average:
+        extra.update(hidden=2 * gen.cfg.hidden, mirror_average=MIRROR_AVERAGE)
+    export_onnx(gen, a.output, metadata(gen, ck, extra), int8_lstm=a.int8_lstm, portable=a.portable,
+                mirror_average=a.mirror_average)
     print(f"{a.checkpoint} (iteration {ck.get('it', 0)}) -> {a.output}", file=sys.stderr)
     return 0
