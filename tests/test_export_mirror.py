@@ -145,3 +145,23 @@ def test_the_mirror_model_says_so_and_converts(models, make_motion, tmp_path):
     assert sp.hidden == 2 * H and json.loads(json.dumps(sp.meta))["mirror_average"] == st.meta["mirror_average"]
     c = sp.generate(sp.start(rot[:10], root[:10], rot[30], root[30], 20))
     assert np.abs(c[1] - a[1]).max() < 1e-3
+
+
+def test_the_shipped_default_fills_a_mirrored_walk_with_the_mirrored_fill():
+    """The sample walk and its mirror image, 35-frame gaps from three starts: the default's fills are each other's
+    mirror images to float rounding (measured 0.0006 cm; the one-stream rmi-bandai-cmu-vel: 7-13 cm apart)."""
+    from pathlib import Path
+
+    from usdinbetween.interchange.bvh import read_bvh
+    from usdinbetween.runtime.stepper import default_model_path
+    if not default_model_path().is_file():
+        pytest.skip("runtime/models/default.onnx is not installed")
+    clip = read_bvh(Path(__file__).resolve().parents[1] / "samples" / "walk_lafan1.bvh")
+    rot, root = clip.rotations, clip.positions[:, 0]
+    mrot, mroot = _mirror(rot, root)
+    st = Stepper()
+    for s in (0, 40, 80):
+        a = st.generate(st.start(rot[s:s + 10], root[s:s + 10], rot[s + 45], root[s + 45], 35))
+        b = st.generate(st.start(mrot[s:s + 10], mroot[s:s + 10], mrot[s + 45], mroot[s + 45], 35))
+        pa, pb = _positions(a[0], a[1]), _positions(b[0], b[1])
+        assert np.abs(pb[:, SWAP] * [1.0, 1.0, -1.0] - pa).max() < 0.01
