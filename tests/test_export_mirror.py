@@ -165,3 +165,17 @@ def test_the_shipped_default_fills_a_mirrored_walk_with_the_mirrored_fill():
         b = st.generate(st.start(mrot[s:s + 10], mroot[s:s + 10], mrot[s + 45], mroot[s + 45], 35))
         pa, pb = _positions(a[0], a[1]), _positions(b[0], b[1])
         assert np.abs(pb[:, SWAP] * [1.0, 1.0, -1.0] - pa).max() < 0.01
+
+
+@pytest.mark.parametrize("int8", [False, True])
+def test_the_runtime_benchmarks_torch_row_steps_the_mirror_averaged_model(tiny_velocity_model, tmp_path, int8):
+    """`python -m usdinbetween.runtime.bench` times PyTorch beside onnxruntime: for a mirror-averaged model it must
+    step both streams (it stopped with a hidden-size traceback), and agree with onnxruntime on a step (checked inside
+    torch_generator), and step a batch."""
+    from usdinbetween.train.torch_bench import torch_generator, torch_stepper
+    path = _export(tiny_velocity_model, tmp_path / "m.onnx", "--mirror-average", *(["--int8-lstm"] if int8 else []))
+    st = Stepper(path)
+    gen, source = torch_generator(st)
+    assert "mirror-averaged" in source and (("int8" in source) == int8)
+    q, r, c = torch_stepper(gen, st, 3, 20, 1)()
+    assert q.shape == (3, 22, 4) and r.shape == (3, 3) and np.isfinite(q).all()

@@ -109,10 +109,9 @@ class StepModule(torch.nn.Module):
         with torch.no_grad():
             for name in ("weight_ih", "weight_hh", "bias_ih", "bias_hh"):
                 getattr(self.seq, name + "_l0").copy_(getattr(cell, name))
-        seq = self.seq
 
-        def lstm_step(x, h, c):
-            _, (h1, c1) = seq(x.unsqueeze(0), (h.unsqueeze(0), c.unsqueeze(0)))
+        def lstm_step(x, h, c):       # self.seq looked up per call: a dynamically quantised copy replaces it in place
+            _, (h1, c1) = self.seq(x.unsqueeze(0), (h.unsqueeze(0), c.unsqueeze(0)))
             return h1[0], c1[0]
         gen.lstm_step = lstm_step
 

@@ -24,8 +24,28 @@ def quantize_lstm_cell(gen: Generator) -> Generator:
         return tq.quantize_dynamic(gen, {torch.nn.LSTMCell}, dtype=torch.qint8)
 
 
+class MirrorTorchStep(torch.nn.Module):
+    """``Generator.step``'s signature over the exported mirror-averaged step (:class:`export.MirrorStepModule`):
+    the PyTorch twin of a ``--mirror-average`` graph, both streams in one call, its LSTM dynamically quantised to
+    int8 when the ONNX model's is."""
+
+    def __init__(self, gen: Generator, int8: bool):
+        super().__init__()
+        from .export import MirrorStepModule
+        self.m = MirrorStepModule(gen).eval()
+        if int8:
+            import torch.ao.quantization as tq
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                tq.quantize_dynamic(self.m, {torch.nn.LSTM}, dtype=torch.qint8, inplace=True)
+
+    def step(self, rot, root, prev_root, contacts, target_rot, target_root, tta, noise, h, c, prev_rot=None):
+        return (*self.m(rot, root, prev_root, contacts, target_rot, target_root, tta, noise, h, c, prev_rot), None)
+
+
 def torch_generator(st: Stepper, checkpoint=None):
-    """The PyTorch generator of the ONNX model behind ``st``."""
+    """The PyTorch generator of the ONNX model behind ``st`` (for a mirror-averaged model, the
+    mirror-averaged step: :class:`MirrorTorchStep`)."""
     if checkpoint:
         from usdinbetween.train.export import generator_from_checkpoint
         try:
@@ -34,9 +54,7 @@ def torch_generator(st: Stepper, checkpoint=None):
             raise InputError(f"{checkpoint}: not a readable checkpoint ({type(e).__name__}: {e})") from None
         gen = generator_from_checkpoint(ck)
         source = f"checkpoint {checkpoint}"
-        if str(st.meta.get("weights", "")).startswith("int8"):
-            gen = quantize_lstm_cell(gen)
-            source += ", LSTMCell dynamically quantised to int8 as in the ONNX model"
+        quantized = str(st.meta.get("weights", "")).startswith("int8")
     else:
         from .onnx_weights import generator_from_onnx
         try:
@@ -45,9 +63,13 @@ def torch_generator(st: Stepper, checkpoint=None):
             raise ModelError(f"{e}; pass --checkpoint for the torch row") from None
         gen.eval()
         source = "rebuilt from the ONNX initializers"
-        if quantized:
-            gen = quantize_lstm_cell(gen)
-            source += ", LSTMCell dynamically quantised to int8 as in the ONNX model"
+    if st.meta.get("mirror_average"):
+        gen = MirrorTorchStep(gen, quantized)
+        source += ", mirror-averaged (both streams)" + (", LSTM dynamically quantised to int8 as in the ONNX model"
+                                                         if quantized else "")
+    elif quantized:
+        gen = quantize_lstm_cell(gen)
+        source += ", LSTMCell dynamically quantised to int8 as in the ONNX model"
     # check against onnxruntime on a few steps
     rot, root = synthetic_motion(41, seed=3)
     h = st.start(rot[:10], root[:10], rot[40], root[40], 30)
