@@ -637,8 +637,8 @@ class Stepper:
             raise InputError(f"saved state has contract_version {int(state['contract_version'])}, "
                              f"this model {self.contract}")
         if int(state["hidden"]) != self.hidden:
-            raise InputError(f"saved state comes from a model with LSTM width {int(state['hidden'])}; "
-                             f"this model has {self.hidden}")
+            raise InputError(f"saved state comes from a model with state width {int(state['hidden'])} (metadata "
+                             f"'hidden'); this model has {self.hidden}")
         B = int(np.asarray(state["rot"]).shape[0])
         h = self._new_handle(B, bool(state["batched"]))
         for k in Handle._IN + ("frames_left", "frames_done", "yaw", "origin", "sign"):

@@ -120,7 +120,7 @@ BREAKAGES = [
       "        if False:\n            from torch.nn.parallel import DistributedDataParallel as DDP\n",
       tests=["tests/test_train.py", "-k", "torchrun"]),
     B("mirror_quats_unreflected", "mirroring leaves quaternions unreflected", "train/loop.py",
-      "rot = rot[:, :, swap] * rot.new_tensor([1.0, -1.0, -1.0, 1.0])", "rot = rot[:, :, swap]",
+      "rot = rot[:, :, swap] * rot.new_tensor(MIRROR_QUAT_SIGN)", "rot = rot[:, :, swap]",
       tests=["tests/test_train.py", "-k", "mirror"]),
     B("position_loss_maximised", "position loss maximised", "train/loop.py",
       '+ cfg.w_pos * terms["pos"]', '- cfg.w_pos * terms["pos"]', tests=["tests/test_train.py", "-k", "go_down"]),

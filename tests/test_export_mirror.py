@@ -5,6 +5,7 @@ approximates), and the step equals that mean computed by hand from the plain gra
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -45,9 +46,24 @@ def _export(model, path, *flags):
     return path
 
 
-@pytest.fixture(scope="module", params=["tiny_model", "tiny_velocity_model"])
+@dataclass
+class _Model:
+    generator: object
+
+
+@pytest.fixture(scope="module", params=["tiny_model", "tiny_velocity_model", "wild"])
 def models(request, tmp_path_factory):
-    model = request.getfixturevalue(request.param)
+    """The tiny generators, and a wild one (corrections ~1000x larger) whose two streams often predict a joint in
+    opposite hemispheres: the averaged output must take the input frame's sign, not stream 1's."""
+    import copy
+    if request.param == "wild":
+        gen = copy.deepcopy(request.getfixturevalue("tiny_velocity_model").generator)
+        with torch.no_grad():
+            gen.decoder[-1].weight.mul_(60.0)
+            gen.out_std.mul_(20.0)
+        model = _Model(gen.eval())
+    else:
+        model = request.getfixturevalue(request.param)
     d = tmp_path_factory.mktemp("mirror")
     return model, _export(model, d / "plain.onnx"), _export(model, d / "mirror.onnx", "--mirror-average")
 
@@ -69,8 +85,9 @@ def test_a_mirrored_motion_gets_the_mirrored_transition(models, make_motion):
     worst = {}
     for name, path in (("plain", plain), ("mirror", mirror)):
         st = Stepper(path)
-        a = st.generate(st.start(rot[:10], root[:10], rot[45], root[45], 35))
-        b = st.generate(st.start(mrot[:10], mroot[:10], mrot[45], mroot[45], 35))
+        # target noise too (the same draw for both: it is not a left or right thing)
+        a = st.generate(st.start(rot[:10], root[:10], rot[45], root[45], 35, sigma=0.5, seed=4))
+        b = st.generate(st.start(mrot[:10], mroot[:10], mrot[45], mroot[45], 35, sigma=0.5, seed=4))
         pa, pb = _positions(a[0], a[1]), _positions(b[0], b[1])
         worst[name] = float(np.abs(pb[:, SWAP] * [1.0, 1.0, -1.0] - pa).max())
     assert worst["mirror"] < 0.01, worst          # cm: float32 rounding and the offsets' 1e-3 cm asymmetry
@@ -93,7 +110,7 @@ def test_one_step_is_the_mean_of_the_plain_graph_on_the_frame_and_its_mirror(mod
     x = {"rot": quats(B, 22), "root": rng.normal(0, 20, (B, 3)).astype(f), "prev_root": rng.normal(0, 20, (B, 3)).astype(f),
          "contacts": rng.uniform(0, 1, (B, 4)).astype(f), "target_rot": quats(B, 22),
          "target_root": rng.normal(0, 50, (B, 3)).astype(f), "tta": np.array([12.0, 3.0, 30.0], f),
-         "noise": np.zeros((B, 2 * model.generator.cfg.emb), f),
+         "noise": rng.normal(0, 0.5, (B, 2 * model.generator.cfg.emb)).astype(f),    # tta 12: partly on
          "h": rng.normal(0, 0.3, (B, 2 * H)).astype(f), "c": rng.normal(0, 0.3, (B, 2 * H)).astype(f),
          "prev_rot": quats(B, 22)}
     sm, sp = ort.InferenceSession(str(mirror)), ort.InferenceSession(str(plain))
@@ -111,6 +128,7 @@ def test_one_step_is_the_mean_of_the_plain_graph_on_the_frame_and_its_mirror(mod
     q2 = np.where((o1["next_rot"] * q2).sum(-1, keepdims=True) < 0, -q2, q2)
     q = o1["next_rot"] + q2
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    q = np.where((q * x["rot"]).sum(-1, keepdims=True) < 0, -q, q)        # in the input frame's hemisphere
     assert np.allclose(got["next_rot"], q, atol=1e-5)
     assert np.allclose(got["next_root"], (o1["next_root"] + o2["next_root"] * [1, 1, -1]) / 2, atol=1e-4)
     assert np.allclose(got["next_contacts"], (o1["next_contacts"] + o2["next_contacts"][:, cswap]) / 2, atol=1e-5)
@@ -179,3 +197,5 @@ def test_the_runtime_benchmarks_torch_row_steps_the_mirror_averaged_model(tiny_v
     assert "mirror-averaged" in source and (("int8" in source) == int8)
     q, r, c = torch_stepper(gen, st, 3, 20, 1)()
     assert q.shape == (3, 22, 4) and r.shape == (3, 3) and np.isfinite(q).all()
+    import torch.ao.nn.quantized.dynamic as qd
+    assert isinstance(gen.m.seq, qd.LSTM) == int8          # the int8 row really runs an int8 LSTM

@@ -307,5 +307,19 @@ def test_tta_clamp_option_reaches_the_embedding_the_metadata_and_resume(dataset,
     ck = loop.load_checkpoint(run / "checkpoint.pt")
     assert ck["model_config"]["tta_clamp"] == 48
     assert metadata(generator_from_checkpoint(ck), ck)["tta_clamp"] == 48
+    # the generator's step reads it: 40 frames ahead differs from the same weights clamped at 25, 20 ahead does not
+    import copy
+    g48 = generator_from_checkpoint(ck)
+    g25 = copy.deepcopy(g48)
+    g25.cfg.tta_clamp = 25
+    q = torch.zeros(1, 22, 4)
+    q[..., 0] = 1.0
+    H = g48.cfg.hidden
+    args = lambda t: (q, torch.zeros(1, 3), torch.zeros(1, 3), torch.zeros(1, 4), q, torch.tensor([[50.0, 0.0, 0.0]]),
+                      torch.tensor([t]), torch.zeros(1, 2 * g48.cfg.emb), torch.zeros(1, H), torch.zeros(1, H))
+    with torch.no_grad():
+        h48, h25 = (g.step(*args(40.0), prev_rot=q)[3] for g in (g48, g25))
+        n48, n25 = (g.step(*args(20.0), prev_rot=q)[3] for g in (g48, g25))
+    assert not torch.allclose(h48, h25) and torch.equal(n48, n25)
     with pytest.raises(InputError, match="--tta-clamp 25"):
         _train(dataset, run, "--iterations", "3", "--tta-clamp", "25")

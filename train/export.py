@@ -3,7 +3,8 @@ ONNX graph of the generator, with the model contract as metadata (DESIGN.md).
 
 Inputs (B = batch, dynamic): rot (B,22,4) local quats w-first, root (B,3), prev_root
 (B,3), contacts (B,4), target_rot (B,22,4), target_root (B,3), tta (B,) frames to the
-target, noise (B,512) = sigma * N(0, I) drawn once per transition, h and c (B,H).
+target, noise (B,512) = sigma * N(0, I) drawn once per transition, h and c (B,H) (H = 2x the LSTM's for a
+``--mirror-average`` model: two streams).
 Outputs: next_rot (B,22,4) unit quats, next_root (B,3), next_contacts (B,4) in [0,1],
 h_out, c_out. A model whose base step carries on the current velocity (``--delta-base
 velocity``) has contract version 2: one more input, prev_rot (B,22,4), the previous input
@@ -41,7 +42,8 @@ from usdinbetween.interchange.skeleton import lafan1
 
 from usdinbetween.runtime import stepper
 
-from .model import FEATURE_LAYOUT_VERSION, NJ, PLU, Generator, ModelConfig
+from .model import (FEATURE_LAYOUT_VERSION, MIRROR_CONTACTS, MIRROR_POS_SIGN, MIRROR_QUAT_SIGN, NJ, PLU, Generator,
+                    ModelConfig, mirror_joints)
 
 # the contract's names are the runtime's (one place): contract 2 adds prev_rot for the velocity base step
 CONTRACT_VERSION = 1
@@ -133,11 +135,10 @@ class MirrorStepModule(StepModule):
 
     def __init__(self, gen: Generator):
         super().__init__(gen)
-        from .loop import mirror_tables
-        self.register_buffer("swap", torch.tensor(mirror_tables(), dtype=torch.long))
-        self.register_buffer("qsign", torch.tensor([1.0, -1.0, -1.0, 1.0]))
-        self.register_buffer("psign", torch.tensor([1.0, 1.0, -1.0]))
-        self.register_buffer("cswap", torch.tensor([2, 3, 0, 1], dtype=torch.long))
+        self.register_buffer("swap", torch.tensor(mirror_joints(), dtype=torch.long))
+        self.register_buffer("qsign", torch.tensor(MIRROR_QUAT_SIGN))
+        self.register_buffer("psign", torch.tensor(MIRROR_POS_SIGN))
+        self.register_buffer("cswap", torch.tensor(MIRROR_CONTACTS, dtype=torch.long))
 
     def _mq(self, q):
         return q.index_select(1, self.swap) * self.qsign
@@ -157,6 +158,9 @@ class MirrorStepModule(StepModule):
         q2 = torch.where((q1 * q2).sum(-1, keepdim=True) < 0, -q2, q2)
         qm = q1 + q2
         qm = qm / torch.linalg.norm(qm, dim=-1, keepdim=True).clamp_min(1e-8)
+        # in the input frame's hemisphere (a reflection keeps dot products): stream 1's own sign would make the
+        # mirrored input's output -mirror(output) where the streams' signs disagree, and the next step differ
+        qm = torch.where((qm * rot).sum(-1, keepdim=True) < 0, -qm, qm)
         rm = 0.5 * (r[0] + r[1] * self.psign)
         cm = 0.5 * (ct[0] + ct[1].index_select(1, self.cswap))
         h2, c2 = h2.reshape(2, -1, H), c2.reshape(2, -1, H)
@@ -437,8 +441,9 @@ def main(argv=None) -> int:
                     help="store the LSTM weights as int8 (about 2x faster steps; measure quality with bench)")
     a = ap.parse_args(argv)
     if a.from_onnx:
-        if a.checkpoint or a.int8_lstm:
-            raise InputError("--from-onnx converts an exported model: give no checkpoint and no --int8-lstm")
+        if a.checkpoint or a.int8_lstm or a.mirror_average:
+            raise InputError("--from-onnx converts an exported model as it is: give no checkpoint, no --int8-lstm and "
+                             "no --mirror-average (export the checkpoint with --mirror-average --portable instead)")
         meta = portable_from_onnx(a.from_onnx, a.output)
         print(f"{a.from_onnx} -> {a.output} (portable: {meta['weights']})", file=sys.stderr)
         return 0

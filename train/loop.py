@@ -35,8 +35,8 @@ from usdinbetween.interchange.skeleton import lafan1
 
 from .metrics import FEET
 from .splits import SPLITS
-from .model import (FEATURE_LAYOUT_VERSION, NJ, Critics, Generator, ModelConfig, critic_features,
-                    interp_step, param_count, torch_fk, velocity_step)
+from .model import (FEATURE_LAYOUT_VERSION, MIRROR_CONTACTS, MIRROR_POS_SIGN, MIRROR_QUAT_SIGN, NJ, Critics, Generator,
+                    ModelConfig, critic_features, interp_step, mirror_joints, param_count, torch_fk, velocity_step)
 
 @dataclass
 class TrainConfig:
@@ -92,24 +92,15 @@ class TrainConfig:
 # ----------------------------------------------------------------------- data
 
 def mirror_tables():
-    sk = lafan1()
-    swap = []
-    for n in sk.names:
-        if n.startswith("Left"):
-            swap.append(sk.names.index("Right" + n[4:]))
-        elif n.startswith("Right"):
-            swap.append(sk.names.index("Left" + n[5:]))
-        else:
-            swap.append(sk.names.index(n))
-    return swap
+    return mirror_joints()
 
 
 def mirror_batch(rot, root, contacts, swap):
     """Reflect across the window's XY plane (z -> -z) and swap left and right. LaFAN1's
     offsets are symmetric under a local z flip, so the result is a valid motion."""
-    rot = rot[:, :, swap] * rot.new_tensor([1.0, -1.0, -1.0, 1.0])
-    root = root * root.new_tensor([1.0, 1.0, -1.0])
-    contacts = contacts[..., [2, 3, 0, 1]]
+    rot = rot[:, :, swap] * rot.new_tensor(MIRROR_QUAT_SIGN)
+    root = root * root.new_tensor(MIRROR_POS_SIGN)
+    contacts = contacts[..., list(MIRROR_CONTACTS)]
     return rot, root, contacts
 
 

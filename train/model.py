@@ -31,6 +31,20 @@ import torch
 from torch import nn
 
 NJ = 22
+# The mirror image in the canonical frame (reflection z -> -z, left and right swapped): the training's mirror
+# augmentation and the mirror-averaged export. A rotation's quaternion (w, x, y, z) becomes (w, -x, -y, z), a
+# position (x, y, -z), and the foot contacts [LeftFoot, LeftToe, RightFoot, RightToe] swap feet.
+MIRROR_QUAT_SIGN = (1.0, -1.0, -1.0, 1.0)
+MIRROR_POS_SIGN = (1.0, 1.0, -1.0)
+MIRROR_CONTACTS = (2, 3, 0, 1)
+
+
+def mirror_joints() -> list:
+    """For each LaFAN1 joint, the index of its mirror joint (Left* <-> Right*, the spine itself)."""
+    from usdinbetween.interchange.skeleton import lafan1
+    names = lafan1().names
+    return [names.index("Right" + n[4:]) if n.startswith("Left") else
+            names.index("Left" + n[5:]) if n.startswith("Right") else i for i, n in enumerate(names)]
 STATE_DIM = 4 + NJ * 4 + 3      # contacts, local quats, root velocity = 95
 OFFSET_DIM = 3 + NJ * 4         # root offset, quaternion offset = 91
 TARGET_DIM = NJ * 4             # target local quats = 88
