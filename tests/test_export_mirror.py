@@ -199,3 +199,12 @@ def test_the_runtime_benchmarks_torch_row_steps_the_mirror_averaged_model(tiny_v
     assert q.shape == (3, 22, 4) and r.shape == (3, 3) and np.isfinite(q).all()
     import torch.ao.nn.quantized.dynamic as qd
     assert isinstance(gen.m.seq, qd.LSTM) == int8          # the int8 row really runs an int8 LSTM
+
+
+def test_from_onnx_refuses_mirror_average_instead_of_ignoring_it(models, tmp_path):
+    from usdinbetween.interchange.errors import InputError
+    from usdinbetween.train.export import main
+    _, plain, _ = models
+    with pytest.raises(InputError, match="--mirror-average"):
+        main(["--from-onnx", str(plain), "-o", str(tmp_path / "p.onnx"), "--mirror-average"])
+    assert not (tmp_path / "p.onnx").exists()
