@@ -117,9 +117,10 @@ def test_fill_at_any_rate_matches_the_30fps_fill(capture, ib, fps, until, mid):
         d = np.linalg.norm(world(r, p, ref.skeleton.parents) - world(out.slice(s, b)), axis=-1)
         worst = max(worst, float(d.max()))
     # a rate bug (the context on source frames instead of the model grid) puts it 8-19 cm off; what is left is the
-    # context resampled from other frames (and a contact near its threshold): 0.65 cm with the default, 0.17 cm with
-    # the one-stream rmi-bandai-cmu-vel, which carries less of the context's velocity on
-    assert worst < 1.0, f"{fps} fps fill is {worst:.3f} cm from the 30 fps fill"
+    # context resampled from other frames: at 24 fps 0.65 cm with the default (a knee; 0.17 cm with the one-stream
+    # rmi-bandai-cmu-vel, which carries less of the context's velocity on), at 25 fps 0.06, at 60 / 120 fps 0.000
+    bound = 1.0 if fps == 24.0 else 0.5
+    assert worst < bound, f"{fps} fps fill is {worst:.3f} cm from the 30 fps fill"
     edges = [until] + times
     assert [g.model_frames for g in rep.gaps] == [int(round((tb - ta) * 30)) - 1 for ta, tb in zip(edges, edges[1:])]
 
