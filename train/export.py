@@ -384,13 +384,16 @@ def _same_ops_down_to(m, opset: int) -> bool:
 def export_onnx(gen: Generator, path, meta: dict, opset: int = 17, int8_lstm: bool = False,
                 portable: bool = False, mirror_average: bool = False) -> None:
     """Export the step graph of ``gen`` to ``path``. ``portable``: standard operators only,
-    float32, opset :data:`PORTABLE_OPSET` (checked by :func:`check_portable`)."""
+    float32, opset :data:`PORTABLE_OPSET` (checked by :func:`check_portable`). ``mirror_average``:
+    the :class:`MirrorStepModule` step, and the metadata says so (``hidden`` 2H, ``mirror_average``)."""
     import onnx
     if portable and int8_lstm:
         raise InputError("--portable and --int8-lstm exclude each other: a portable model has float weights")
     if portable:
         opset = PORTABLE_OPSET
         meta = dict(meta, portable={"opset": PORTABLE_OPSET, "source": "checkpoint"})
+    if mirror_average:      # the state a host allocates holds both streams
+        meta = dict(meta, hidden=2 * gen.cfg.hidden, mirror_average=MIRROR_AVERAGE)
     gen = gen.eval()
     B, H = 2, gen.cfg.hidden * (2 if mirror_average else 1)
     q = torch.zeros(B, 22, 4)
@@ -459,8 +462,6 @@ def main(argv=None) -> int:
         raise InputError(f"{a.output}: output would overwrite the checkpoint")
     extra = {"weights": INT8_LSTM} if a.int8_lstm else {
         "weights": f"float32 (standard ONNX LSTM, opset {PORTABLE_OPSET})" if a.portable else "float32"}
-    if a.mirror_average:
-        extra.update(hidden=2 * gen.cfg.hidden, mirror_average=MIRROR_AVERAGE)
     export_onnx(gen, a.output, metadata(gen, ck, extra), int8_lstm=a.int8_lstm, portable=a.portable,
                 mirror_average=a.mirror_average)
     print(f"{a.checkpoint} (iteration {ck.get('it', 0)}) -> {a.output}", file=sys.stderr)
