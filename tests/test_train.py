@@ -302,7 +302,7 @@ def test_mirroring_is_the_reflected_motion(real_dataset):
     rot = torch.from_numpy(clip.rotations[None]).float()
     root = torch.from_numpy(clip.positions[None, :, 0]).float()
     con = torch.rand(1, 30, 4)
-    mr, mp, mc = loop.mirror_batch(rot, root, con, loop.mirror_tables())
+    mr, mp, mc = loop.mirror_batch(rot, root, con, loop.mirror_joints())
     pos = np.repeat(sk.offsets[None], 30, 0)
     pos[:, 0] = clip.positions[:, 0]
     _, g = fk(clip.rotations, pos, sk.parents)

@@ -91,10 +91,6 @@ class TrainConfig:
 
 # ----------------------------------------------------------------------- data
 
-def mirror_tables():
-    return mirror_joints()
-
-
 def mirror_batch(rot, root, contacts, swap):
     """Reflect across the window's XY plane (z -> -z) and swap left and right. LaFAN1's
     offsets are symmetric under a local z flip, so the result is a valid motion."""
@@ -280,7 +276,8 @@ class Trainer:
             torch.set_num_threads(cfg.threads)
         self.run = Path(cfg.run)
         self.skel = lafan1()
-        self.swap = mirror_tables()
+        self.swap = mirror_joints()
+        self.run_avg = {}            # running means of the logged losses (kept in checkpoints)
 
     def log(self, *a):
         if self.rank == 0:
@@ -347,7 +344,7 @@ class Trainer:
                 "elapsed": self.elapsed, "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
                 "feature_layout": FEATURE_LAYOUT_VERSION, "git": git_revision(),
                 "model_config": self.gen.cfg.to_dict(), "n_windows": self.n_windows,
-                "run_avg": dict(getattr(self, "run_avg", {}))}
+                "run_avg": dict(self.run_avg)}
 
     def restore(self, ck: dict, weights_only: bool = False) -> None:
         self.gen.load_state_dict(ck["generator"])
@@ -563,8 +560,6 @@ class Trainer:
         self.keep_its = {int(x) for x in str(cfg.keep_at).split(",") if x.strip()}
         bar = Progress(total, "train", enabled=self.rank == 0 and sys.stderr.isatty())
         bar.n = self.it
-        if not hasattr(self, "run_avg"):
-            self.run_avg = {}
         run_avg = self.run_avg
         self.log(f"generator {param_count(self.gen) / 1e6:.2f} M parameters, LSTM {self.gen.cfg.hidden}; "
                  f"{self.n_windows} windows; device {self.device}; world {self.world}; from iteration {self.it}")

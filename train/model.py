@@ -31,6 +31,12 @@ import torch
 from torch import nn
 
 NJ = 22
+STATE_DIM = 4 + NJ * 4 + 3      # contacts, local quats, root velocity = 95
+OFFSET_DIM = 3 + NJ * 4         # root offset, quaternion offset = 91
+TARGET_DIM = NJ * 4             # target local quats = 88
+OUT_DIM = NJ * 4 + 3 + 4        # dq, root velocity, contact logits = 95
+FEATURE_LAYOUT_VERSION = 1
+
 # The mirror image in the canonical frame (reflection z -> -z, left and right swapped): the training's mirror
 # augmentation and the mirror-averaged export. A rotation's quaternion (w, x, y, z) becomes (w, -x, -y, z), a
 # position (x, y, -z), and the foot contacts [LeftFoot, LeftToe, RightFoot, RightToe] swap feet.
@@ -45,11 +51,6 @@ def mirror_joints() -> list:
     names = lafan1().names
     return [names.index("Right" + n[4:]) if n.startswith("Left") else
             names.index("Left" + n[5:]) if n.startswith("Right") else i for i, n in enumerate(names)]
-STATE_DIM = 4 + NJ * 4 + 3      # contacts, local quats, root velocity = 95
-OFFSET_DIM = 3 + NJ * 4         # root offset, quaternion offset = 91
-TARGET_DIM = NJ * 4             # target local quats = 88
-OUT_DIM = NJ * 4 + 3 + 4        # dq, root velocity, contact logits = 95
-FEATURE_LAYOUT_VERSION = 1
 
 
 @dataclass
