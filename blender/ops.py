@@ -1,7 +1,8 @@
 """What the three operators do, as plain functions of Blender data (the operators in
 ``__init__`` add the reports, progress and undo step). The motion work is the command
-line's: ``usdinbetween.runtime.cli`` maps the rig (``_to_lafan``), carries the result back
-(``_back``) and aligns a transition's second clip (``_align_start``), and
+line's: ``usdinbetween.runtime.cli`` maps the rig (``_to_lafan``) and aligns a transition's
+second clip (``_align_start``), ``usdinbetween.interchange.rigmap.onto_rig`` carries the result
+back, and
 ``usdinbetween.runtime.inbetween.Inbetweener`` fills the gaps. Everything is computed
 before anything is written, so a problem leaves the scene as it was."""
 from __future__ import annotations
@@ -11,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from usdinbetween.interchange.errors import InputError
+from usdinbetween.interchange.rigmap import onto_rig
 from usdinbetween.runtime import cli
 from usdinbetween.runtime.inbetween import Inbetweener, gaps_of
 
@@ -88,7 +90,7 @@ def _fill_clip(rig, data, clip, opts: Options, seed, sigma, progress=None):
     src = adapter.to_model_rate(lafan)
     filled, report = ib.fill(src, sigma=sigma, seed=seed, blend=opts.blend, foot_ik=opts.foot_lock, progress=progress)
     filled = adapter.from_model_rate(filled, lafan)
-    return cli._back(filled, rm, clip), report
+    return onto_rig(filled, rm, clip), report
 
 
 def n_gaps(obj, scene) -> int:

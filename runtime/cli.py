@@ -90,12 +90,6 @@ def _to_lafan(clip, rig_map, where):
     return rm.to_lafan1(clip), rm
 
 
-def _back(filled, rm, original):
-    """The filled LaFAN1 clip on the original rig (:func:`interchange.rigmap.carryback.onto_rig`)."""
-    from usdinbetween.interchange.rigmap.carryback import onto_rig
-    return onto_rig(filled, rm, original)
-
-
 def _read_input(a):
     opts = {}
     if getattr(a, "skeleton", None):
@@ -140,13 +134,14 @@ def cmd_fill(a) -> int:
     variations = max(int(a.variations or 1), 1)
     results = []
     from usdinbetween.interchange.progress import Progress
+    from usdinbetween.interchange.rigmap import onto_rig
     with Progress(len(gaps) * variations, "fill") as bar:
         for k in range(variations):
             seed = None if a.seed is None and variations == 1 else (a.seed or 0) + k
             sigma = a.sigma if (a.sigma or variations == 1) else 0.5
             filled, report = ib.fill(lafan, sigma=sigma, seed=seed, blend=not a.no_blend, foot_ik=not a.no_foot_ik,
                                      progress=bar)
-            results.append((_back(filled, rm, clip), report))
+            results.append((onto_rig(filled, rm, clip), report))
     template = a.file if Path(a.file).suffix.lower() in (".usda", ".usdc", ".usd", ".usdz", ".gltf", ".glb") else None
     if template and Path(template).suffix.lower()[:4] != out_path.suffix.lower()[:4] and not (
             {Path(template).suffix.lower(), out_path.suffix.lower()} <= {".gltf", ".glb"}):
@@ -254,7 +249,8 @@ def transition_clip(A, B, n: int, inbetweener, rig_map=None, align: bool = True,
         b_src = rm.from_lafan1(lb, like=B) if align else B
         original = Clip(A.skeleton, held(A.rotations, b_src.rotations), held(A.positions, b_src.positions),
                         fps=A.fps, keys=keys, name=name, source=source, meta=meta)
-    return _back(filled, rm, original)
+    from usdinbetween.interchange.rigmap import onto_rig
+    return onto_rig(filled, rm, original)
 
 
 def _align_start(la, lb, n):

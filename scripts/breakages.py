@@ -94,7 +94,7 @@ BREAKAGES = [
       "    out.rotations[k] = original.rotations[k]\n",
       "    out.rotations[k] = quat.normalize(original.rotations[k] + np.array([0.0, 0.004, 0.0, 0.0]))\n",
       tests=["tests/test_promises_keys.py", "-k", "bit_for_bit or bvh_fill or transition"]),
-    B("keys_not_copied_back", "authored keys: not copied back", "runtime/cli.py",
+    B("keys_not_copied_back", "authored keys: not copied back", "interchange/rigmap/carryback.py",
       "    out.rotations[k] = original.rotations[k]\n    out.positions[k] = original.positions[k]\n", "",
       tests=["tests/test_promises_keys.py", "-k", "bit_for_bit or bvh_fill or transition"]),
     B("one_frame_gaps_ignored", "one-frame gaps treated as no gap", "runtime/inbetween.py",

@@ -32,7 +32,7 @@ TESTS = ["tests/test_promises_keys.py", "tests/test_promises_rig.py", "tests/tes
          "tests/test_train.py", "tests/test_end_to_end.py", "tests/test_structure.py", "tests/test_planted.py"]
 # A small default subset: the functions behind the named promises (keys, gaps, strides,
 # variations, foot lock, reference frame, mirroring, checkpoints, BVH text).
-SUBSET = ["usdinbetween.runtime.cli.x_parse_keys*", "usdinbetween.runtime.cli.x__back*",
+SUBSET = ["usdinbetween.runtime.cli.x_parse_keys*", "usdinbetween.interchange.rigmap.carryback.x_onto_rig*",
           "usdinbetween.runtime.inbetween.x_gaps_of*", "usdinbetween.interchange.rigmap.reference.x_body_frame*",
           "usdinbetween.train.loop.x_mirror_batch*", "usdinbetween.train.loop.x_save_checkpoint*",
           "usdinbetween.runtime.footik.x_quat_matrices*"]

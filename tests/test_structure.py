@@ -269,7 +269,7 @@ def test_ik_style_bvh_without_position_channels_is_refused():
 
 def test_broken_map_is_caught_by_the_output_check(tmp_path):
     """A hand-written map with the feet swapped: the fill's output check refuses it."""
-    from usdinbetween.runtime.cli import _back
+    from usdinbetween.interchange.rigmap import onto_rig
     sk = rigs.mixamo_rig(np.random.default_rng(9))
     m = {n: "mixamorig:" + ("LeftToeBase" if n == "LeftToe" else "RightToeBase" if n == "RightToe" else n) for n in LAFAN.names}
     good = RigMap.build(sk, dict(joints=m))
@@ -277,17 +277,17 @@ def test_broken_map_is_caught_by_the_output_check(tmp_path):
     original = good.from_lafan1(clip)
     original.keys[:] = False
     original.keys[[0, -1]] = True
-    assert _back(clip, good, original).num_frames == 30           # the right map passes
+    assert onto_rig(clip, good, original).num_frames == 30           # the right map passes
     m["LeftFoot"], m["RightFoot"] = m["RightFoot"], m["LeftFoot"]
     p = tmp_path / "broken.json"
     p.write_text(json.dumps({"joints": m}))
     broken = RigMap.build(sk, str(p))
     with pytest.raises(RigMapError, match="rig map is wrong") as e:
-        _back(clip, broken, original)
+        onto_rig(clip, broken, original)
     assert str(e.value).startswith("output: ")        # an in-memory clip with no file: "output"
     original.source = "walk.glb"                      # a clip read from a file: that file
     with pytest.raises(RigMapError, match=r"^walk\.glb: .*rig map is wrong"):
-        _back(clip, broken, original)
+        onto_rig(clip, broken, original)
 
 
 # ----------------------------------------------------------------- not one humanoid
