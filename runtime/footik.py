@@ -360,8 +360,7 @@ def keep_above_floor(rot, root, offsets, parents, floor: float, editable=None, m
         f = np.flatnonzero(ed & (lift > 1e-9))
         if not len(f):
             continue
-        r, lp = rot[f], lpos[f]
-        g = global_positions(r, lp, parents)
+        r, g = rot[f], gpos[f]      # this leg's joints: the other leg's IK did not move them
         target = g[:, foot] + lift[f, None] * np.array([0.0, 1.0, 0.0])
         foot_g = global_rotation(r, parents, foot)
         r[:, hip], r[:, knee] = two_bone_ik(g[:, hip], g[:, knee], g[:, foot], target,
