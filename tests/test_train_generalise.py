@@ -323,3 +323,36 @@ def test_tta_clamp_option_reaches_the_embedding_the_metadata_and_resume(dataset,
     assert not torch.allclose(h48, h25) and torch.equal(n48, n25)
     with pytest.raises(InputError, match="--tta-clamp 25"):
         _train(dataset, run, "--iterations", "3", "--tta-clamp", "25")
+
+
+def test_dropout_acts_while_training_only_and_is_kept_by_resume(dataset, tmp_path):
+    import copy
+    import torch
+    from usdinbetween.train.export import generator_from_checkpoint
+    with pytest.raises(InputError, match=r"--dropout must be in \[0, 1\)"):
+        _train(dataset, tmp_path / "bad", "--iterations", "1", "--dropout", "1.0")
+    run = tmp_path / "d30"
+    assert _train(dataset, run, "--iterations", "2", "--delta-interp", "--dropout", "0.3") == 0
+    ck = loop.load_checkpoint(run / "checkpoint.pt")
+    assert ck["model_config"]["dropout"] == 0.3
+    g = generator_from_checkpoint(ck)
+    g0 = copy.deepcopy(g)
+    g0.cfg.dropout = 0.0
+    q = torch.zeros(4, 22, 4)
+    q[..., 0] = 1.0
+    H = g.cfg.hidden
+    args = (q, torch.zeros(4, 3), torch.zeros(4, 3), torch.zeros(4, 4), q, torch.tensor([[50.0, 0.0, 0.0]] * 4),
+            torch.full((4,), 20.0), torch.zeros(4, 2 * g.cfg.emb), torch.zeros(4, H), torch.zeros(4, H))
+    with torch.no_grad():
+        g.train(), g0.train()
+        torch.manual_seed(0)
+        a = g.step(*args)[3]
+        b = g.step(*args)[3]
+        ref = g0.step(*args)[3]
+        # training mode: each call drops other units, and the same weights without dropout differ from both
+        assert not torch.allclose(a, b) and not torch.allclose(a, ref)
+        g.eval()
+        # inference (and so every export): the step is the network without dropout, exactly
+        assert torch.equal(g.step(*args)[3], ref)
+    with pytest.raises(InputError, match="--dropout 0.0 \\(the run has 0.3\\)"):
+        _train(dataset, run, "--iterations", "3", "--delta-interp", "--dropout", "0.0")

@@ -737,6 +737,8 @@ def parse_args(argv):
     ap.add_argument("--tta-clamp", type=int, default=m.tta_clamp,
                     help="time-to-arrival embedding constant beyond this many frames (paper: 25); a larger value "
                          "tells the generator how far the target is on long transitions (not in the paper)")
+    ap.add_argument("--dropout", type=float, default=m.dropout,
+                    help="share of the LSTM's input and output dropped while training (0: none, as in the paper)")
     return ap.parse_args(argv)
 
 
@@ -750,7 +752,8 @@ def check_resume(cfg: "TrainConfig", a, given: set[str], where) -> None:
     model_flags = {"hidden": ("hidden", a.hidden), "no_tta": ("use_tta", not a.no_tta),
                    "no_noise": ("use_noise", not a.no_noise), "no_zscore": ("zscore", not a.no_zscore),
                    "delta_interp": ("delta_interp", a.delta_interp), "delta_base": ("delta_base", a.delta_base),
-                   "base_decay": ("base_decay", a.base_decay), "tta_clamp": ("tta_clamp", a.tta_clamp)}
+                   "base_decay": ("base_decay", a.base_decay), "tta_clamp": ("tta_clamp", a.tta_clamp),
+                   "dropout": ("dropout", a.dropout)}
     changed = []
     for name in sorted(given - RESUME_OVERRIDES - {"iterations", "minutes", "data", "cache", "run", "init"}):
         if name in model_flags:
@@ -807,11 +810,13 @@ def main(argv=None) -> int:
                              if f.name not in ("model", "betas") and hasattr(a, f.name)})
         mc = ModelConfig(hidden=a.hidden, use_tta=not a.no_tta, use_noise=not a.no_noise, zscore=not a.no_zscore,
                          delta_interp=a.delta_interp, delta_base=a.delta_base, base_decay=a.base_decay,
-                         tta_clamp=a.tta_clamp)
+                         tta_clamp=a.tta_clamp, dropout=a.dropout)
         if a.delta_base != "linear" and not a.delta_interp:
             raise InputError(f"--delta-base {a.delta_base} needs --delta-interp")
         if not (0.0 <= a.base_decay < 1.0):
             raise InputError(f"--base-decay must be in [0, 1) (got {a.base_decay})")
+        if not (0.0 <= a.dropout < 1.0):
+            raise InputError(f"--dropout must be in [0, 1) (got {a.dropout})")
         cfg.model = mc.to_dict()
     tr = Trainer(cfg)
     tr.load_data()

@@ -69,6 +69,7 @@ class ModelConfig:
     delta_interp: bool = False      # outputs are corrections to interpolation toward the target
     delta_base: str = "linear"      # with delta_interp: "linear" (interpolation) or "velocity" (velocity_step)
     base_decay: float = 0.75        # velocity_step's share of the current velocity kept (times 1 - 1/tta)
+    dropout: float = 0.0            # training only: dropout on the LSTM's input and output (not in the paper)
 
     def to_dict(self):
         d = asdict(self)
@@ -254,8 +255,12 @@ class Generator(nn.Module):
         ot = torch.cat([ho, ht], dim=-1)
         if self.cfg.use_noise:
             ot = ot + noise_lambda(tta, self.cfg.noise_full, self.cfg.noise_zero).unsqueeze(-1) * noise
-        h, c = self.lstm_step(torch.cat([hs, ot], dim=-1), h, c)
-        out = self.decoder(h)
+        x = torch.cat([hs, ot], dim=-1)
+        p = float(self.cfg.dropout)
+        if p > 0.0 and self.training:
+            x = nn.functional.dropout(x, p)
+        h, c = self.lstm_step(x, h, c)
+        out = self.decoder(nn.functional.dropout(h, p) if p > 0.0 and self.training else h)
         d = out[:, :NJ * 4 + 3]
         if self.cfg.zscore:
             d = d * self.out_std + self.out_mean
