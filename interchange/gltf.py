@@ -65,7 +65,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import limits, quat
+from . import gltfprune, limits, quat
 from .clip import Clip, clips_to_write
 from .errors import InputError
 from .fileio import atomic_open, check_not_input
@@ -996,8 +996,17 @@ def _standalone(clip: Clip) -> tuple[dict, _Blob, list[int]]:
     return g, blob, list(range(J))
 
 
+def _sampler_accessors(anim) -> set[int]:
+    if not isinstance(anim, dict):
+        return set()
+    return {s[k] for s in anim.get("samplers") or [] if isinstance(s, dict)
+            for k in ("input", "output") if isinstance(s.get(k), int)}
+
+
 def _add_animation(g: dict, blob: _Blob, clip: Clip, name: str, nodes: list[int], fq, ft_cm, fs,
-                   time_offset: float, at: int | None = None, key_times: dict | None = None) -> None:
+                   time_offset: float, at: int | None = None, key_times: dict | None = None) -> set[int]:
+    """Add (or, ``at``, replace) the clip's animation; returns the accessors of the samplers
+    it replaced (candidates for :func:`gltfprune.drop_unused`)."""
     rot, pos = _node_space(clip, fq, ft_cm, fs)
     T = clip.num_frames
     times = (time_offset + np.arange(T) / clip.fps).astype(np.float32)
@@ -1047,9 +1056,11 @@ def _add_animation(g: dict, blob: _Blob, clip: Clip, name: str, nodes: list[int]
         extras[EXTRAS_KEY] = new["extras"][EXTRAS_KEY]
         new["extras"] = extras
         anims[at] = new
-        return
+        return _sampler_accessors(old)
+    gone = set().union(*(_sampler_accessors(a) for a in anims if isinstance(a, dict) and a.get("name") == name))
     anims[:] = [a for a in anims if a.get("name") != name]
     anims.append(new)
+    return gone
 
 
 def _write_file(g: dict, blob: _Blob, path: Path) -> None:
@@ -1133,7 +1144,10 @@ def _write_gltf(clip: Clip, path, template=None, variations=None, animation_name
         if cand not in taken:
             names.append(cand)
         k += 1
+    replaced = set()
     for k, (name, c) in enumerate(zip(names, clips)):
-        _add_animation(g, blob, c, name, nodes, fq, ft_cm, fs, time_offset, at=at if k == 0 else None,
-                       key_times=clip.meta.get("key_times") if same_file else None)
+        replaced |= _add_animation(g, blob, c, name, nodes, fq, ft_cm, fs, time_offset, at=at if k == 0 else None,
+                                   key_times=clip.meta.get("key_times") if same_file else None)
+    # the replaced keys' accessors, views and bytes go (the validator's UNUSED_OBJECT; the file would grow)
+    blob.data = bytearray(gltfprune.drop_unused(g, bytes(blob.data), replaced))
     _write_file(g, blob, path)

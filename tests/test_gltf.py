@@ -702,3 +702,77 @@ def test_an_animation_driving_a_second_skin_is_said(tmp_path):
         warnings.simplefilter("always")
         read_gltf(p)
     assert any("also drives skin 1 (B), which is not filled" in str(w.message) for w in caught)
+
+
+def _mesh_arrays(path: Path) -> dict:
+    """Every mesh attribute, index and inverse-bind accessor of a glTF as numpy arrays, read
+    with pygltflib (an independent reader)."""
+    pygltflib = pytest.importorskip("pygltflib")
+    g = pygltflib.GLTF2().load(str(path))
+    blob = g.binary_blob() if str(path).endswith(".glb") else None
+    if blob is None:
+        blob = base64.b64decode(g.buffers[0].uri.split(",", 1)[1])
+    width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+    dtype = {5126: np.float32, 5125: np.uint32, 5123: np.uint16, 5121: np.uint8}
+
+    def arr(i):
+        a = g.accessors[i]
+        bv = g.bufferViews[a.bufferView]
+        n = width[a.type]
+        start = (bv.byteOffset or 0) + (a.byteOffset or 0)
+        return np.frombuffer(blob, dtype=dtype[a.componentType], count=a.count * n, offset=start).reshape(a.count, n)
+    out = {}
+    for m, mesh in enumerate(g.meshes):
+        for p, prim in enumerate(mesh.primitives):
+            for k, v in vars(prim.attributes).items():
+                if isinstance(v, int):
+                    out[f"mesh{m}/{p}/{k}"] = arr(v)
+            if prim.indices is not None:
+                out[f"mesh{m}/{p}/indices"] = arr(prim.indices)
+    for s, skin in enumerate(g.skins):
+        out[f"skin{s}"] = arr(skin.inverseBindMatrices)
+    return out
+
+
+def test_a_fill_in_place_leaves_no_unused_objects_and_keeps_the_mesh(tmp_path):
+    """The fill replaces the animation it read: the old keys' accessors, views and bytes go
+    (the validator reported each as UNUSED_OBJECT and every rewrite kept them), the mesh and
+    skin data are the same numbers, a user's own unused accessor stays, and a file with an
+    extension not known to be safe is left with them."""
+    src = tmp_path / "stage.glb"
+    shutil.copy(TESTS.parent / "samples" / "stage.glb", src)
+    assert validator_report(src)["issues"]["numInfos"] == 0
+    c = read_gltf(src)
+    out = tmp_path / "out.glb"
+    write_gltf(c, out, template=src, replace=True)
+    rep = validator_report(out)
+    assert rep["issues"]["numErrors"] == 0 and rep["issues"]["numInfos"] == 0, rep["issues"]["messages"][:3]
+    before, after = _mesh_arrays(src), _mesh_arrays(out)
+    assert before.keys() == after.keys() and before
+    for k in before:
+        assert np.array_equal(before[k], after[k]), k
+    assert_same_clip(read_gltf(out), c)
+    # rewriting the output again: the same size (the previous keys do not pile up)
+    c2 = read_gltf(out)
+    out2 = tmp_path / "out2.glb"
+    write_gltf(c2, out2, template=out, replace=True)
+    assert out2.stat().st_size == out.stat().st_size
+    # a user's own unused accessor is theirs: kept (one INFO, as in their file)
+    g = _glb_json(src)
+    g["accessors"].append(dict(g["accessors"][0]))
+    mine = tmp_path / "mine.gltf"
+    raw = src.read_bytes()
+    json_len = struct.unpack("<I", raw[12:16])[0]
+    bin_chunk = raw[20 + json_len + 8:]
+    g["buffers"] = [{"byteLength": len(bin_chunk), "uri": "data:application/octet-stream;base64," + base64.b64encode(bin_chunk).decode()}]
+    save_json(mine, g)
+    write_gltf(read_gltf(mine), tmp_path / "mine-out.gltf", template=mine, replace=True)
+    infos = [m for m in validator_report(tmp_path / "mine-out.gltf")["issues"]["messages"] if m["code"] == "UNUSED_OBJECT"]
+    assert len(infos) == 1 and infos[0]["pointer"].startswith("/accessors/"), infos
+    pruned = len(load_json(tmp_path / "mine-out.gltf")["accessors"])
+    # an extension that may point at buffer data in ways not known: nothing is dropped
+    g["extensionsUsed"] = ["EXT_some_vendor_extension"]
+    save_json(mine, g)
+    write_gltf(read_gltf(mine), tmp_path / "ext-out.gltf", template=mine, replace=True)
+    kept = load_json(tmp_path / "ext-out.gltf")["accessors"]
+    assert len(kept) > pruned and kept[:len(g["accessors"])] == g["accessors"]
