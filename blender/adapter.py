@@ -194,9 +194,13 @@ def read_action(rig: Rig, action, all_keys: bool = False) -> ActionData:
     fcs = _fcurves(action, rig.obj)
     by = {}
     unknown = set()
+    muted = 0
     for fc in fcs:
         bone, prop = _bone_of(fc.data_path)
         if bone is None:
+            continue
+        if _muted(fc):      # Blender does not play it: the channel keeps its pose value
+            muted += 1
             continue
         if bone not in rig.bones:
             unknown.add(bone)
@@ -204,7 +208,9 @@ def read_action(rig: Rig, action, all_keys: bool = False) -> ActionData:
         by[(bone, prop, fc.array_index)] = fc
     if not by:
         raise InputError(f"action {action.name!r} has no keyframes on the bones of armature {rig.obj.name!r}"
-                         + (f" (it keys bones {', '.join(sorted(unknown)[:6])}, which this armature lacks)" if unknown else ""))
+                         + (f" (it keys bones {', '.join(sorted(unknown)[:6])}, which this armature lacks)" if unknown else "")
+                         + (f" ({muted} muted F-curve{'s' if muted != 1 else ''} not counted: unmute them to fill them)"
+                            if muted else ""))
     times = set()
     for (bone, prop, _), fc in by.items():
         if prop in ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle"):
@@ -285,8 +291,15 @@ def basis_of(rig: Rig, clip: Clip):
 
 # ------------------------------------------------------------------ writing
 
+def _muted(fc) -> bool:
+    """Whether Blender leaves the F-curve out of playback (muted, or its group muted)."""
+    return bool(fc.mute or (fc.group is not None and getattr(fc.group, "mute", False)))
+
+
 def _set_curve(cb, path: str, index: int, group: str, frames, values, constant=()) -> None:
     fc = cb.fcurves.find(path, index=index)
+    if fc is not None and _muted(fc):
+        return          # the user's muted keys stay as they are (the channel was read as unkeyed)
     if fc is None:
         try:
             fc = cb.fcurves.new(path, index=index, group_name=group)        # Blender 4.4+ channelbag

@@ -391,6 +391,39 @@ def scenario_quat_modifiers(out, bvh, keys, model=""):
     out["worst_half_frame_step_deg"] = worst
 
 
+def scenario_muted(out, bvh, keys, model=""):
+    """The LaFAN1 walk with the left arm's rotation F-curves muted (Blender plays the arm at
+    its pose value) and its key at frame 71 turned 90 degrees: what the adapter reads of the
+    arm and of a leg, then the fill; the muted curves' keys before and after."""
+    import numpy as np
+    bpy = _bl_setup(30)
+    from bl_ext.user_default.usdinbetween_blender import adapter
+    obj, act = _bl_import_thinned_bvh(bpy, bvh, keys)
+    muted = [fc for fc in adapter._fcurves(act, obj) if '"LeftArm"' in fc.data_path and "rotation" in fc.data_path]
+    for fc in muted:
+        for kp in fc.keyframe_points:
+            if int(round(kp.co[0])) == 71:
+                kp.co[1] += np.radians(90.0)
+                kp.handle_left[1] += np.radians(90.0)
+                kp.handle_right[1] += np.radians(90.0)
+        fc.mute = True
+        fc.update()
+    names = [pb.name for pb in obj.pose.bones]
+    out["bones"] = names
+    out["muted_before"] = [[list(k.co) for k in fc.keyframe_points] for fc in muted]
+    rig = adapter.rig_of(obj)
+    data = adapter.read_action(rig, act)
+    b = rig.bones.index("LeftArm")
+    out["read_arm_spread"] = float(np.ptp(data.rot[:, b], axis=0).max())
+    out["read_arm_keyed"] = "LeftArm" in data.keyed
+    out["read_leg_spread"] = float(np.ptp(data.rot[:, rig.bones.index("LeftUpLeg")], axis=0).max())
+    bpy.context.scene.usdinbetween.model = model
+    out["fill"] = _bl_run(bpy, "fill", replace=False)
+    cb = adapter.channelbag(obj.animation_data.action, obj)
+    out["muted_after"] = [[list(k.co) for k in cb.fcurves.find(fc.data_path, index=fc.array_index).keyframe_points]
+                          for fc in muted]
+
+
 def scenario_all(out, zip_path, runs):
     """Install the extension, then every scenario in ``runs`` ([name, key, args]) in this one
     Blender process (each starts from factory settings); a failure is kept per scenario."""
@@ -492,6 +525,8 @@ def blender(tmp_path_factory, inputs):
                                           "model": str(PORTABLE)}),
             ("quat_modifiers", "quat_modifiers", {"bvh": str(REPO / "samples" / "walk_lafan1.bvh"),
                                                   "keys": LAFAN1_KEYS, "model": str(PORTABLE)}),
+            ("muted", "muted", {"bvh": str(REPO / "samples" / "walk_lafan1.bvh"), "keys": LAFAN1_KEYS,
+                                "model": str(PORTABLE)}),
             ("bad", "bad", {"glb": str(inputs["glb"]), "corrupt": str(inputs["corrupt"])})]
     out = root / "all.json"
     p = subprocess.run([BLENDER_PY, __file__, "all", str(out), json.dumps({"zip_path": str(zips[0]), "runs": runs})],
@@ -658,6 +693,19 @@ def test_quaternion_keys_in_either_hemisphere_and_a_noise_modifier(blender):
     before, after = np.array(d["before"]), np.array(d["after"])
     assert np.abs(before - after).max() < 1e-3, np.abs(before - after).max()     # cm, the noise once
     assert d["worst_half_frame_step_deg"] < 30.0, d["worst_half_frame_step_deg"]
+
+
+def test_muted_f_curves_are_left_out_as_blender_plays_them(blender):
+    """A muted F-curve does not play in Blender: the fill reads that channel at its pose value
+    (it was read as if it played: the fill's arm went where the muted keys said) and leaves
+    the muted keys as the user had them (they were overwritten with the fill)."""
+    d = blender("muted")
+    assert d["fill"] == [["FINISHED"], []], d["fill"]
+    # read as Blender plays it: the muted arm holds its pose value, an unmuted leg moves
+    assert d["read_arm_spread"] < 1e-9 and not d["read_arm_keyed"], d["read_arm_spread"]
+    assert d["read_leg_spread"] > 0.05
+    # the muted keys (one turned 90 degrees) are the user's, untouched in the filled action
+    assert d["muted_after"] == d["muted_before"] and len(d["muted_before"]) >= 3
 
 
 def test_bad_input_is_one_clear_report_and_changes_nothing(blender):
