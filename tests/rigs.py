@@ -234,10 +234,11 @@ def humanik_rig(rng, s=1.0, ns="Character1_"):
     return sk, exp
 
 
-def character_creator_rig(rng, s=1.0):
+def character_creator_rig(rng, s=1.0, face=(1.0, 5.0)):
     """Reallusion Character Creator (CC3/CC4): CC_Base_BoneRoot > CC_Base_Hip > CC_Base_Pelvis
     (legs) and CC_Base_Waist > Spine01 > Spine02 (arms, two neck twists, breasts, ribs);
-    twist and share bones beside the limb segments; a facial root under the head."""
+    twist and share bones beside the limb segments; a facial root under the head, ``face``
+    = (up, forward) cm from it."""
     P = _tpose(s)
     rows = [("CC_Base_BoneRoot", None, P["Hips"] * np.array([1, 0, 1])), ("CC_Base_Hip", "CC_Base_BoneRoot", P["Hips"]),
             ("CC_Base_Pelvis", "CC_Base_Hip", P["Hips"]), ("CC_Base_Waist", "CC_Base_Hip", P["Spine"]),
@@ -245,7 +246,7 @@ def character_creator_rig(rng, s=1.0):
             ("CC_Base_NeckTwist01", "CC_Base_Spine02", P["Neck"]),
             ("CC_Base_NeckTwist02", "CC_Base_NeckTwist01", _lerp(P["Neck"], P["Head"], 0.5)),
             ("CC_Base_Head", "CC_Base_NeckTwist02", P["Head"]),
-            ("CC_Base_FacialBone", "CC_Base_Head", P["Head"] + (UP * 1 + FWD * 5) * s),
+            ("CC_Base_FacialBone", "CC_Base_Head", P["Head"] + (UP * face[0] + FWD * face[1]) * s),
             ("CC_Base_JawRoot", "CC_Base_FacialBone", P["Head"] + (FWD * 6 - UP * 2) * s),
             ("CC_Base_L_Eye", "CC_Base_FacialBone", P["Head"] + (UP * 6 + FWD * 8 + np.array([3, 0, 0])) * s),
             ("CC_Base_R_Eye", "CC_Base_FacialBone", P["Head"] + (UP * 6 + FWD * 8 - np.array([3, 0, 0])) * s)]

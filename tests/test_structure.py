@@ -459,12 +459,16 @@ def test_a_crouched_rest_pose_does_not_shift_the_legs():
     assert any("structure unsure" in n for n in rm.notes)
 
 
-def test_the_head_of_a_face_rig_is_not_calibrated_towards_its_face_root():
-    """CC's head has one child, its face root a little up and 5 cm forward; taken for the
-    head's bone it turned the head 79 deg (found by review). On LaFAN1 the rest T-pose's head
-    stands like the neck, upright."""
+@pytest.mark.parametrize("face", [(1.0, 5.0), (5.0, 5.0), (6.0, 5.0), (8.0, 3.0)])
+def test_the_head_of_a_face_rig_is_not_calibrated_towards_its_face_root(face):
+    """CC's head has one child, its face root (jaw and eyes below it) a little up and 5 cm
+    forward; taken for the head's bone it turned the head 79 deg (found by review). A face
+    root as far up as forward (45 deg off the neck line, or less) was still taken for it: the
+    head went to LaFAN1 pitched 40-45 deg at every frame and the model's fill of a CC4 rig
+    moved the toes 22 cm and the thighs 27 deg (found by QA). On LaFAN1 the rest T-pose's
+    head stands like the neck, upright."""
     from usdinbetween.interchange.clip import Clip
-    sk, expected = rigs.character_creator_rig(np.random.default_rng(5))
+    sk, expected = rigs.character_creator_rig(np.random.default_rng(5), face=face)
     rm = RigMap.build(sk)
     rest = Clip(sk, sk.rest_rotations[None], sk.offsets[None], fps=30)
     on = rm.to_lafan1(rest)

@@ -75,10 +75,10 @@ def body_frame(gpos: np.ndarray, hips: int, head: int, left_hip: int, right_hip:
 
 def _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forward=None, names=None) -> np.ndarray:
     """The bone direction, in its own axes, of a joint that ends a chain of the map (hand,
-    head, toe): its End Site; else its one child joint (Mixamo's ToeBase > Toe_End, Head >
-    HeadTop_End); else, where the bone into it runs along one of its parent's axes (the
-    convention of engine and DCC rigs: UE and Maya X, Blender Y along the bone), the same
-    axis of its own; else (world-aligned or arbitrary joint axes) a toe lies flat along
+    head, toe): its End Site; else its one child joint if that ends the bone (an end marker,
+    or a leaf in line: Mixamo's ToeBase > Toe_End, Head > HeadTop_End); else, where the bone
+    into it runs along one of its parent's axes (the convention of engine and DCC rigs: UE
+    and Maya X, Blender Y along the bone), the same axis of its own; else (world-aligned or arbitrary joint axes) a toe lies flat along
     ``forward`` (world) in the standing pose and a hand or head carries on its incoming
     bone. The incoming bone used to be read in the parent's axes as if they were the
     joint's own: on a rig with its own joint axes a hand came out 138 deg off."""
@@ -89,13 +89,17 @@ def _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forw
     off = np.asarray(offsets[j], float)
     n = np.linalg.norm(off)
     if len(kids) == 1 and np.linalg.norm(offsets[kids[0]]) > 1e-6:
-        # the one child continues the bone only if it is an end marker or runs on in line with
-        # the bone into the joint (within 45 deg): CC's head has one child, its face root 5 cm
-        # forward, and the head came out 79 deg off (found by review)
+        # the one child continues the bone only if it is an end marker, or a leaf that runs on
+        # in line with the bone into the joint (within 45 deg): CC's head has one child, its
+        # face root 5 cm forward, and the head came out 79 deg off (found by review). A child
+        # with joints of its own (a face root over jaw and eyes) starts another part, wherever
+        # it sits: a face root as far up as forward passed the 45 deg test, and the head went
+        # to LaFAN1 pitched 45 deg (the fill's toes 22 cm off; found by QA)
         child = np.asarray(offsets[kids[0]], float)
         incoming = quat.inv_rotate(local_rot[j], off) if n > 1e-9 else child
         cos = float(np.dot(child, incoming) / (np.linalg.norm(child) * max(np.linalg.norm(incoming), 1e-12)))
-        if (names is not None and END_MARKER.search(names[kids[0]])) or cos > np.cos(np.radians(45.0)):
+        leaf = not any(parents[c] == kids[0] for c in range(len(parents)))
+        if (names is not None and END_MARKER.search(names[kids[0]])) or (leaf and cos > np.cos(np.radians(45.0))):
             return child
     if n > 1e-9 and np.abs(off).max() / n > np.cos(np.radians(5.0)):
         return off
