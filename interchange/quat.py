@@ -114,6 +114,19 @@ def between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return normalize(q)
 
 
+def twist(q: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """The twist of ``q`` about ``axis`` (swing-twist split, q = swing * twist, the swing
+    leaving ``axis`` where twist keeps it); the identity where ``q`` turns ``axis`` by 180 deg."""
+    q = np.asarray(q, dtype=np.float64)
+    axis = np.asarray(axis, dtype=np.float64)
+    axis = axis / np.maximum(np.linalg.norm(axis, axis=-1, keepdims=True), _EPS)
+    axis = np.broadcast_to(axis, q.shape[:-1] + (3,))
+    p = np.sum(q[..., 1:] * axis, axis=-1, keepdims=True) * axis
+    t = np.concatenate([q[..., :1], p], axis=-1)
+    n = np.linalg.norm(t, axis=-1, keepdims=True)
+    return np.where(n > 1e-9, t / np.maximum(n, 1e-12), identity(q.shape[:-1]))
+
+
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.sum(np.asarray(a) * np.asarray(b), axis=-1)
 

@@ -78,3 +78,19 @@ def test_between_broadcasts_with_an_opposite_row():
     b = np.array([[0.0, 0, 1], [-1.0, 0, 0], [0, 1.0, 0]])
     q = quat.between([1.0, 0, 0], b)
     assert np.allclose(quat.rotate(q, [1.0, 0, 0]), b)
+
+
+def test_twist_is_the_part_about_the_axis():
+    """A swing about Y after a 40-degree turn about X: the twist about X is the 40 degrees
+    (hand-computed: the Y swing is perpendicular to X), about Y the 30; a half turn that
+    flips the axis over has no twist (the identity)."""
+    rx = quat.from_angle_axis(np.radians(40.0), [1, 0, 0])
+    ry = quat.from_angle_axis(np.radians(30.0), [0, 1, 0])
+    q = quat.mul(ry, rx)
+    assert np.allclose(quat.twist(q, [1, 0, 0]), rx)
+    assert np.allclose(quat.twist(q, [2, 0, 0]), rx)          # the axis need not be unit
+    assert np.allclose(quat.twist(quat.mul(rx, ry), [0, 1, 0]), ry)
+    flip = quat.from_angle_axis(np.pi, [0, 0, 1])
+    assert np.allclose(quat.twist(flip, [1, 0, 0]), [1, 0, 0, 0])
+    many = quat.twist(np.stack([q, quat.mul(rx, ry)]), [1, 0, 0])      # batched
+    assert many.shape == (2, 4) and np.allclose(many[0], rx)

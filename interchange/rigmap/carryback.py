@@ -4,7 +4,8 @@
 back, and the command line, the Blender extension and the Python API all get it here:
 key frames are the input's own, unchanged; joints the map does not drive (fingers, twist
 bones, ...) are slerped between the surrounding keys instead of holding their reference
-pose; a root-motion joint above the hips travels with the character (:mod:`..rootmotion`);
+pose, the segments of a limb bone (Daz lThighTwist) in their twist only; a root-motion
+joint above the hips travels with the character (:mod:`..rootmotion`);
 IK target bones follow the joint they copy (:mod:`..iktargets`); and the result is checked
 against the model's pose (:func:`check_output`).
 """
@@ -43,6 +44,8 @@ def onto_rig(filled: Clip, rm: RigMap | None, original: Clip) -> Clip:
                     t = (np.arange(a + 1, b) - a) / (b - a)
                     out.rotations[a + 1:b][:, extra] = quat.slerp(original.rotations[a, extra][None],
                                                                   original.rotations[b, extra][None], t[:, None])
+        if len(kidx) > 1:
+            _share_limb_twist(out, rm, original, kidx)
         if par[hips] >= 0:  # a root-motion bone above the hips travels with the character, not in jumps at the keys
             q = rm.up_rotation(original)
             up = np.array([0.0, 1.0, 0.0]) if q is None else quat.inv_rotate(q, np.array([0.0, 1.0, 0.0]))
@@ -60,3 +63,53 @@ def onto_rig(filled: Clip, rm: RigMap | None, original: Clip) -> Clip:
     if rm is not None:  # never a silently broken output (a wrong map, joints that cannot follow)
         check_output(rm, out, filled, where=original.source or "output")
     return out
+
+
+def _in_line(rm: RigMap, a: int, segs: list[int], c: int, tol_deg: float = 3.0) -> bool:
+    """Whether the links a > segs > c lie on one line in the reference pose (a twist about it moves none of them)."""
+    src, ref = rm.source, rm.source_ref
+    chain = [a] + segs + [c]
+    dirs = [quat.rotate(ref[p], src.offsets[k]) for p, k in zip(chain[:-1], chain[1:])]
+    whole = sum(dirs)
+    if np.linalg.norm(whole) < 1e-9:
+        return False
+    cos = np.cos(np.radians(tol_deg))
+    return all(np.linalg.norm(v) < 1e-6 * np.linalg.norm(whole) or np.dot(v, whole) > cos * np.linalg.norm(v) * np.linalg.norm(whole)
+               for v in dirs)
+
+
+def _share_limb_twist(out: Clip, rm: RigMap, original: Clip, kidx: np.ndarray) -> None:
+    """Between two keys, the segments inside a limb bone (``rm.limb_chains()``: Daz
+    lThighTwist, lForearmTwist) take the twist about the bone that the keys give them,
+    slerped; the joint on the side the limb's twist was not read from (``rm.limb_twists``)
+    gives it back: the joint above them where the limb took its last segment's twist, else
+    the next joint. Every joint's position and every mapped joint's rotation stay where
+    ``from_lafan1`` put them. Carried back, a segment kept its reference rotation: Daz's
+    twist bones went to 0 between keys and the bend bones carried the whole twist, jumping
+    by it at every key."""
+    src, ref = rm.source, rm.source_ref
+    R = out.rotations
+    distal = {a for _, a, _, _ in rm.limb_twists(original)}
+    for _, a, segs, c in rm.limb_chains():
+        if not _in_line(rm, a, segs, c):
+            continue
+        links = segs[1:] + [c]
+        for ka, kb in zip(kidx[:-1], kidx[1:]):
+            if kb - ka < 2:
+                continue
+            t = (np.arange(ka + 1, kb) - ka) / (kb - ka)
+            f = slice(ka + 1, kb)
+            before = quat.identity((kb - ka - 1,))
+            after = quat.identity((kb - ka - 1,))
+            for s, nxt in zip(segs, links):
+                lref = quat.inv_mul(ref[src.parents[s]], ref[s])
+                axis = src.offsets[nxt]
+                tw = [quat.twist(quat.inv_mul(lref, original.rotations[k, s]), axis) for k in (ka, kb)]
+                new = quat.mul(np.broadcast_to(lref, (kb - ka - 1, 4)), quat.slerp(tw[0][None], tw[1][None], t))
+                before = quat.mul(before, R[f, s])
+                after = quat.mul(after, new)
+                R[f, s] = new
+            if a in distal:     # the limb's far end stays: the joint above gives the twist back
+                R[f, a] = quat.normalize(quat.mul(quat.mul(R[f, a], before), quat.inv(after)))
+            else:               # the limb's near end stays: the next joint gives it back
+                R[f, c] = quat.normalize(quat.mul(quat.inv_mul(after, before), R[f, c]))

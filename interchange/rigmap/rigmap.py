@@ -26,7 +26,7 @@ from ..kinematics import fk, local_from_global_rotations
 from ..skeleton import Skeleton, ancestors, lafan1
 from . import names as nm
 from . import restcarry
-from .reference import globals_from_axes, reference_globals
+from .reference import CANONICAL, globals_from_axes, reference_globals
 from .structure import StructureError, StructureMatch, match_structure
 
 LAFAN1_JOINTS = lafan1().names
@@ -276,13 +276,12 @@ class RigMap:
                 j = src.parents[j]
         return out
 
-    def limb_segments(self) -> set[int]:
-        """Unmapped rig joints inside a limb bone, between two mapped joints (Rigify's
-        ``DEF-thigh.L.001``, Daz's ``lThighTwist``, a metatarsal): a limb bone is rigid, so
-        they keep their reference rotation relative to the joint above them. A share of the
-        next joint's rotation, as the spine's extra joints take, bent the thigh in its middle
-        and moved the knee: the foot 14-20 cm off and the fill refused."""
-        out, src, m = set(), self.source, self.mapping
+    def limb_chains(self) -> list[tuple[str, int, list[int], int]]:
+        """Limb bones the rig splits into segments: (LaFAN1 joint, its rig joint, the unmapped
+        joints inside the bone root first, the rig joint of the next LaFAN1 joint). Rigify's
+        ``DEF-thigh.L.001``, Daz's ``lThighTwist``, a metatarsal; the last segment is the one
+        the next joint hangs from."""
+        out, src, m = [], self.source, self.mapping
         for side in ("Left", "Right"):
             for upper, lower in (("Shoulder", "Arm"), ("Arm", "ForeArm"), ("ForeArm", "Hand"),
                                  ("UpLeg", "Leg"), ("Leg", "Foot"), ("Foot", "Toe")):
@@ -290,9 +289,53 @@ class RigMap:
                 if a is None or j is None:
                     continue
                 up = ancestors(src.parents, j)
-                if a in up:
-                    out.update(up[up.index(a) + 1:])
+                if a in up and up[up.index(a) + 1:]:
+                    out.append((side + upper, int(a), [int(k) for k in up[up.index(a) + 1:]], int(j)))
         return out
+
+    def limb_twists(self, clip: Clip) -> list[tuple[str, int, list[int], int]]:
+        """The :meth:`limb_chains` whose twist is their last segment's in ``clip`` (on the
+        source rig): where the next joint (knee, elbow, wrist) follows the last segment's
+        twist about the limb, as on Daz (lShin inherits lThighTwist), not the first's (a
+        twist helper whose turn the next joint undoes). Decided on the clip's frames: the next
+        joint's twist about the limb, read from the first segment, moves with the segments'
+        twist where it follows the last (slope 1, 0 from the last), not where it undoes it
+        (0, and -1 from the last). Chains whose segments do not twist are left out."""
+        chains = self.limb_chains()
+        if not chains:
+            return []
+        G, _ = fk(clip.rotations, clip.positions, self.source.parents)
+        ref = self.source_ref
+        out = []
+
+        def signed_twist(q, axis):
+            t = quat.twist(quat.abs_w(q), axis)
+            return 2.0 * np.arctan2(t[..., 1:] @ axis, t[..., 0])
+
+        follow = {}                       # a joint whose own limb is read from its last segment
+        for n, a, segs, c in reversed(chains):   # hands and feet first
+            cc = follow.get(c, c)                 # the next joint as it is carried onto LaFAN1
+            dp, dd, dc = (quat.mul_inv(G[:, k], ref[k]) for k in (a, segs[-1], cc))
+            axis = np.asarray(CANONICAL[n])
+            seg = signed_twist(quat.inv_mul(dp, dd), axis)
+            if np.abs(seg).max() < np.radians(0.5):
+                continue
+            tp, td = (signed_twist(quat.inv_mul(x, dc), axis) for x in (dp, dd))
+            sc = seg - seg.mean()
+            # the next joint follows the last segment: its twist from the first one moves with
+            # the segments' (+1), from the last one not (0); a helper it undoes: 0 and -1
+            if abs(np.mean(sc * (td - td.mean()))) <= abs(np.mean(sc * (tp - tp.mean()))):
+                out.append((n, a, segs, c))
+                follow[a] = segs[-1]
+        return out[::-1]
+
+    def limb_segments(self) -> set[int]:
+        """Unmapped rig joints inside a limb bone, between two mapped joints (:meth:`limb_chains`):
+        a limb bone is rigid, so on the way back they keep their reference rotation relative
+        to the joint above them (:func:`..carryback.onto_rig` gives them their twist between
+        keys). A share of the next joint's rotation, as the spine's extra joints take, bent
+        the thigh in its middle and moved the knee: the foot 14-20 cm off and the fill refused."""
+        return {k for _, _, segs, _ in self.limb_chains() for k in segs}
 
     def lafan1_parent(self, name: str) -> str | None:
         """The nearest LaFAN1 ancestor of ``name`` that the map drives."""
@@ -437,6 +480,14 @@ class RigMap:
         deltas = {tj: quat.mul_inv(Gs[:, sj], self.source_ref[sj])
                   for tj, sj in ((self.target.index(n), s) for n, s in self.mapping.items()) if sj is not None}
         tgt = self.target
+        for n, a, segs, _ in self.limb_twists(clip):
+            # the limb's twist about its own axis is its last segment's where the next joint
+            # follows that one (Daz lThighTwist, whose twist the shin inherits): the first
+            # segment's alone left that twist to the knee, elbow and wrist (a Daz rig with
+            # its twist on the twist bones: the fill 6 cm mean, 35 cm max from LaFAN1's)
+            tj = tgt.index(n)
+            d = quat.mul_inv(Gs[:, segs[-1]], self.source_ref[segs[-1]])
+            deltas[tj] = quat.mul(deltas[tj], quat.twist(quat.inv_mul(deltas[tj], d), CANONICAL[n]))
         G = _transfer(deltas, self.target_ref, tgt.parents, tgt.rest_rotations, T)
         m = self.mapping
         mid = 0.5 * (Ps[:, m["LeftUpLeg"]] + Ps[:, m["RightUpLeg"]]) * self.scale
