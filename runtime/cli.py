@@ -118,6 +118,11 @@ def cmd_fill(a) -> int:
     check_not_input(out_path, a.file)
     clip = _read_input(a)
     if a.keys is not None:
+        if not clip.keys.all():     # the file's own keys: --keys would drop or move what the animator authored
+            from usdinbetween.interchange.errors import InputError
+            raise InputError(f"{a.file}: has keys of its own ({int(clip.keys.sum())} of {clip.num_frames} frames); "
+                             "--keys chooses keys only in a clip keyed on every frame (BVH, a baked glTF or USD): "
+                             "leave it out to fill between the file's keys")
         clip.keys = parse_keys(a.keys, clip.num_frames, a.file)
     if clip.meta.get("animation_in_instance") and out_path.suffix.lower() in (".usd", ".usda", ".usdc"):
         from usdinbetween.interchange.errors import InputError   # refused before the work, not after it (QA)
@@ -444,7 +449,8 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("-o", "--output", default=None, help="output file (default: <stem>.inbetween.<ext> beside the input)")
     _model_options(f)
     f.add_argument("--variations", type=int, default=1, help="write K alternatives (USD variant set / glTF animations)")
-    f.add_argument("--keys", default=None, help="BVH: key frames, a stride (30) or a list (0-9,40,70)")
+    f.add_argument("--keys", default=None, help="key frames of a clip keyed on every frame (BVH, baked glTF / USD): "
+                   "a stride (30) or a list (0-9,40,70)")
     f.add_argument("--skeleton", default=None, help="USD: the Skeleton prim path when the stage has several")
     f.add_argument("--animation", default=None, help="the animation to fill (glTF name or #index, USD SkelAnimation "
                    "name or path; default: the first / the bound one); see `usdinbetween info`")

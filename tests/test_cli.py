@@ -225,3 +225,25 @@ def test_lafan1_skeleton_under_other_names_fills_as_lafan1(tmp_path):
     _, p = clip_fk(read_bvh(tmp_path / "ue.out.bvh"))
     _, ref = clip_fk(read_bvh(tmp_path / "ref.bvh"))
     assert np.abs(p - ref).max() < 0.01
+
+
+@pytest.mark.parametrize("sample", ["stage.glb", "stage.usda"])
+def test_keys_on_a_file_with_its_own_keys_is_refused(tmp_path, capsys, sample):
+    """`--keys` on a sparse glTF / USD replaced the authored keys without a word (found by QA:
+    keys 100-220 of the sample glTF dropped, its USD keys moved by 6-67 cm): refused, exit 2,
+    nothing written; on a clip keyed on every frame (the glTF baked by a fill) it still chooses keys."""
+    import shutil
+    src = tmp_path / sample
+    shutil.copy(WALK.parent / sample, src)
+    out = tmp_path / ("out" + src.suffix)
+    assert run(src, "--keys", "0-9,40,70", "-o", out) == 2
+    err = capsys.readouterr().err
+    assert str(src) in err and "keys of its own" in err and err.count("\n") == 1
+    assert not out.exists()
+    from usdinbetween.interchange import formats
+    baked = tmp_path / ("baked" + src.suffix)         # every frame a key, as a DCC bakes it
+    full = tmp_path / ("full" + src.suffix)
+    assert run(src, "-o", full) == 0
+    c = formats.read_clip(str(full))
+    formats.write_clip(c.copy(keys=np.ones(c.num_frames, bool)), baked)
+    assert run(baked, "--keys", "0-9,40,70", "-o", out) == 0 and out.exists()
