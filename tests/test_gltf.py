@@ -776,3 +776,34 @@ def test_a_fill_in_place_leaves_no_unused_objects_and_keeps_the_mesh(tmp_path):
     write_gltf(read_gltf(mine), tmp_path / "ext-out.gltf", template=mine, replace=True)
     kept = load_json(tmp_path / "ext-out.gltf")["accessors"]
     assert len(kept) > pruned and kept[:len(g["accessors"])] == g["accessors"]
+
+
+def test_extras_of_this_tool_give_way_to_key_times_retimed_by_another(tmp_path):
+    """A fill written at 30 fps, then re-timed to 24 fps by another tool that kept the
+    animation's extras: the key times say how it plays (it was read at 30 fps, the keys
+    rounded onto 30 fps frames, two one-frame gaps made up; found by QA), with a warning."""
+    clip = synthetic_clip(T=25)
+    p = tmp_path / "c.gltf"
+    write_gltf(clip, p)
+    g = load_json(p)
+    assert g["animations"][0]["extras"]["usdinbetween"]["fps"] == 30.0
+    data = bytearray(blob_of(g))
+    acc = g["accessors"][g["animations"][0]["samplers"][0]["input"]]
+    bv = g["bufferViews"][acc["bufferView"]]
+    start = bv.get("byteOffset", 0) + acc.get("byteOffset", 0)
+    t = np.frombuffer(bytes(data[start:start + 4 * acc["count"]]), np.float32) * np.float32(30 / 24)
+    data[start:start + 4 * acc["count"]] = t.astype(np.float32).tobytes()
+    acc["min"], acc["max"] = [float(t.min())], [float(t.max())]
+    g["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(bytes(data)).decode()
+    q = tmp_path / "retimed.gltf"
+    save_json(q, g)
+    with pytest.warns(UserWarning, match="extras say 30 fps but its key times are not on that grid"):
+        c = read_gltf(q)
+    assert c.fps == 24.0 and c.num_frames == 25
+    # every frame has a key time, and with the extras set aside nothing says which were authored
+    assert c.keys.all()
+    # untouched, the extras are the writer's own and agree with the times: no warning
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert read_gltf(p).fps == 30.0
