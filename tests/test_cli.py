@@ -247,3 +247,29 @@ def test_keys_on_a_file_with_its_own_keys_is_refused(tmp_path, capsys, sample):
     c = formats.read_clip(str(full))
     formats.write_clip(c.copy(keys=np.ones(c.num_frames, bool)), baked)
     assert run(baked, "--keys", "0-9,40,70", "-o", out) == 0 and out.exists()
+
+
+def test_an_unwritable_output_is_named_as_given(tmp_path, monkeypatch, capsys):
+    """A folder the user may not write in: the one line names the output and its folder, not
+    the hidden temporary file (it said `stage.glb: .../ro/.out.3tfp60rx.glb: Permission
+    denied`, found by QA). Simulated: this suite may run as root, whom permissions do not stop."""
+    import errno
+    import tempfile
+    from usdinbetween.interchange import fileio
+
+    def denied(*a, **k):
+        raise PermissionError(errno.EACCES, "Permission denied", str(tmp_path / ".out.xyz.bvh"))
+    out = tmp_path / "out.bvh"
+    monkeypatch.setattr(tempfile, "mkstemp", denied)
+    assert run("convert", WALK, out) == 2
+    err = capsys.readouterr().err
+    assert f"{out}: cannot write in folder {tmp_path} (Permission denied)" in err and ".out.xyz" not in err
+    monkeypatch.undo()
+
+    def no_rename(src, dst):
+        raise PermissionError(errno.EACCES, "Permission denied", src)
+    monkeypatch.setattr(fileio.os, "replace", no_rename)
+    assert run("convert", WALK, out) == 2
+    err = capsys.readouterr().err
+    assert f"{out}: cannot be written (Permission denied)" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == []          # nothing half-written, no temporary file
