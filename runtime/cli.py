@@ -118,12 +118,14 @@ def cmd_fill(a) -> int:
     check_not_input(out_path, a.file)
     clip = _read_input(a)
     if a.keys is not None:
-        if not clip.keys.all():     # the file's own keys: --keys would drop or move what the animator authored
+        keys = parse_keys(a.keys, clip.num_frames, a.file)
+        if not clip.keys.all() and (keys != clip.keys).any():
+            # the file's own keys: other ones would drop or move what the animator authored (found by QA)
             from usdinbetween.interchange.errors import InputError
-            raise InputError(f"{a.file}: has keys of its own ({int(clip.keys.sum())} of {clip.num_frames} frames); "
-                             "--keys chooses keys only in a clip keyed on every frame (BVH, a baked glTF or USD): "
-                             "leave it out to fill between the file's keys")
-        clip.keys = parse_keys(a.keys, clip.num_frames, a.file)
+            raise InputError(f"{a.file}: has keys of its own ({int(clip.keys.sum())} of {clip.num_frames} frames), "
+                             f"not those of --keys {a.keys}; --keys chooses keys only in a clip keyed on every frame "
+                             "(BVH, a baked glTF or USD): leave it out to fill between the file's keys")
+        clip.keys = keys
     if clip.meta.get("animation_in_instance") and out_path.suffix.lower() in (".usd", ".usda", ".usdc"):
         from usdinbetween.interchange.errors import InputError   # refused before the work, not after it (QA)
         raise InputError(f"{a.file}: the animation {clip.meta.get('animation_path')} is inside an instanceable prim, "

@@ -241,6 +241,9 @@ def test_keys_on_a_file_with_its_own_keys_is_refused(tmp_path, capsys, sample):
     assert str(src) in err and "keys of its own" in err and err.count("\n") == 1
     assert not out.exists()
     from usdinbetween.interchange import formats
+    own = ",".join(str(k) for k in np.flatnonzero(formats.read_clip(str(src)).keys))
+    assert run(src, "--keys", own, "-o", out) == 0 and out.exists()    # its own keys, named: the same fill
+    out.unlink()
     baked = tmp_path / ("baked" + src.suffix)         # every frame a key, as a DCC bakes it
     full = tmp_path / ("full" + src.suffix)
     assert run(src, "-o", full) == 0
