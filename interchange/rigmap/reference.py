@@ -104,8 +104,24 @@ def _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forw
     if n > 1e-9 and np.abs(off).max() / n > np.cos(np.radians(5.0)):
         return off
     if lafan.endswith("Toe") and forward is not None:
-        return quat.inv_rotate(grot[j], np.asarray(forward, float))
+        return quat.inv_rotate(grot[j], _flat_toe(grot, parents, j, off, forward))
     return quat.inv_rotate(local_rot[j], off)
+
+
+def _flat_toe(grot, parents, j, off, forward) -> np.ndarray:
+    """World direction of a toe with no bone of its own to read: flat on the ground (the
+    standing pose is Y up) along the foot, the ankle-to-toe offset with its height taken
+    out (a turned-out foot keeps its turn); the body's forward, flattened, where the offset
+    has no length on the ground. The body's forward itself (hips to head as up) tilted the
+    toe with the torso: 2.15 deg up on a LaFAN1-proportioned rig, and the fill of a VRM or
+    glTF rig with a leaf toe and its own joint axes moved the knee 8.8 cm (found by QA)."""
+    ground = np.array([1.0, 0.0, 1.0])
+    p = parents[j]
+    a = (quat.rotate(grot[p], off) if p >= 0 else np.asarray(off, float)) * ground
+    f = np.asarray(forward, float) * ground
+    if np.linalg.norm(a) > 0.2 * np.linalg.norm(off) and np.dot(a, f) > 0:
+        return a / np.linalg.norm(a)
+    return f / np.linalg.norm(f) if np.linalg.norm(f) > 1e-9 else np.asarray(forward, float)
 
 
 def bone_directions(offsets: np.ndarray, parents, local_rot: np.ndarray, mapping: dict, end_sites: dict,

@@ -256,6 +256,15 @@ def _parse_leg(rig: _Rig, start, hips, up):
     toe_c = path[ankle + 1:]
     if toe_c:
         span = np.linalg.norm(endp - pts[ankle])
+        leaf = path[-1]
+        if leaf not in rig.end and not rig.children[leaf] and not nm.END_MARKER.search(rig.names[leaf]) and len(path) > ankle + 1:
+            # a leaf that is no end marker and has no End Site (glTF, USD) is a joint with a bone of
+            # its own: the toe tip lies beyond it. Its length is unknown: the bone into it, at most
+            # LaFAN1's toe (1/3 of ankle -> ball). Without it Daz's lToe, the last of lFoot >
+            # lMetatarsals > lToe, stood at 1.00 of the way, lMetatarsals at 0.50, and the tie went
+            # to lMetatarsals on a glTF rig (the toes 54 cm off in the fill; found by QA)
+            into = np.linalg.norm(pts[-1] - pts[-2])
+            span += min(into, (1.0 / lafan1_ratios()["toe"] - 1.0) * span)
         fr = [np.linalg.norm(rig.P[j] - pts[ankle]) / max(span, 1e-9) for j in toe_c]
         i = int(np.argmin([abs(f - lafan1_ratios()["toe"]) for f in fr]))
         out["Toe"] = JointMatch(toe_c[i], 0.9, f"ball of the foot ({fr[i]:.2f} of the way to the toe tip)")
