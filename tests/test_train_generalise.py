@@ -292,6 +292,17 @@ def test_time_warped_batches_are_valid_motion(dataset, tmp_path):
     assert torch.isfinite(p).all()
 
 
+def _standing_step(g, B: int, tta: float):
+    """Arguments of ``g.step`` for B characters in the zero pose at the origin, the target
+    50 cm along +X in the same pose, ``tta`` frames ahead, no noise, a fresh LSTM state."""
+    import torch
+    q = torch.zeros(B, 22, 4)
+    q[..., 0] = 1.0
+    H = g.cfg.hidden
+    return (q, torch.zeros(B, 3), torch.zeros(B, 3), torch.zeros(B, 4), q, torch.tensor([[50.0, 0.0, 0.0]] * B),
+            torch.full((B,), float(tta)), torch.zeros(B, 2 * g.cfg.emb), torch.zeros(B, H), torch.zeros(B, H))
+
+
 def test_tta_clamp_option_reaches_the_embedding_the_metadata_and_resume(dataset, tmp_path):
     import torch
     from usdinbetween.train.export import generator_from_checkpoint, metadata
@@ -312,11 +323,8 @@ def test_tta_clamp_option_reaches_the_embedding_the_metadata_and_resume(dataset,
     g48 = generator_from_checkpoint(ck)
     g25 = copy.deepcopy(g48)
     g25.cfg.tta_clamp = 25
-    q = torch.zeros(1, 22, 4)
-    q[..., 0] = 1.0
-    H = g48.cfg.hidden
-    args = lambda t: (q, torch.zeros(1, 3), torch.zeros(1, 3), torch.zeros(1, 4), q, torch.tensor([[50.0, 0.0, 0.0]]),
-                      torch.tensor([t]), torch.zeros(1, 2 * g48.cfg.emb), torch.zeros(1, H), torch.zeros(1, H))
+    q = _standing_step(g48, 1, 0.0)[0]
+    args = lambda t: _standing_step(g48, 1, t)
     with torch.no_grad():
         h48, h25 = (g.step(*args(40.0), prev_rot=q)[3] for g in (g48, g25))
         n48, n25 = (g.step(*args(20.0), prev_rot=q)[3] for g in (g48, g25))
@@ -338,11 +346,7 @@ def test_dropout_acts_while_training_only_and_is_kept_by_resume(dataset, tmp_pat
     g = generator_from_checkpoint(ck)
     g0 = copy.deepcopy(g)
     g0.cfg.dropout = 0.0
-    q = torch.zeros(4, 22, 4)
-    q[..., 0] = 1.0
-    H = g.cfg.hidden
-    args = (q, torch.zeros(4, 3), torch.zeros(4, 3), torch.zeros(4, 4), q, torch.tensor([[50.0, 0.0, 0.0]] * 4),
-            torch.full((4,), 20.0), torch.zeros(4, 2 * g.cfg.emb), torch.zeros(4, H), torch.zeros(4, H))
+    args = _standing_step(g, 4, 20.0)
     with torch.no_grad():
         g.train(), g0.train()
         torch.manual_seed(0)
