@@ -186,3 +186,6 @@ def test_an_ik_bone_off_its_joint_at_one_key_is_still_followed_elsewhere(tmp_pat
     _, Po = clip_fk(read_bvh(out))
     off = np.linalg.norm(Po[:, n0] - Po[:, names.index("LeftFoot")], axis=-1)
     assert off[10:70].max() < 1e-3 and off[131:160].max() < 1e-3, (off[10:70].max(), off[131:160].max())
+    # and the user is told which key and what it means (it was silent)
+    err = capsys.readouterr().err
+    assert "IK bone 'ik_foot_l' is off 'LeftFoot' at key frame 100:" in err and err.count("ik_foot_l") == 1

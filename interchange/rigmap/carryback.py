@@ -11,6 +11,8 @@ against the model's pose (:func:`check_output`).
 """
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from .. import quat
@@ -54,6 +56,7 @@ def onto_rig(filled: Clip, rm: RigMap | None, original: Clip) -> Clip:
                                                                hips_offset=original.skeleton.offsets[hips])
         if len(kidx):   # IK targets beside the body (UE ik_foot_l, ik_hand_gun, ...) stay on the joint they copy
             targets = find_targets(original.rotations[kidx], original.positions[kidx], par, hips, mapped)
+            _say_targets_off(targets, original, kidx)
             out.rotations, out.positions = follow_targets(out.rotations, out.positions, original.rotations,
                                                           original.positions, original.keys, par, targets)
     k = original.keys
@@ -113,3 +116,16 @@ def _share_limb_twist(out: Clip, rm: RigMap, original: Clip, kidx: np.ndarray) -
                 R[f, a] = quat.normalize(quat.mul(quat.mul(R[f, a], before), quat.inv(after)))
             else:               # the limb's near end stays: the next joint gives it back
                 R[f, c] = quat.normalize(quat.mul(quat.inv_mul(after, before), R[f, c]))
+
+
+def _say_targets_off(targets: dict, original: Clip, kidx: np.ndarray) -> None:
+    """A warning per IK target that some keys have off the joint it copies: the gaps next to
+    those keys leave it to its own parent (it was silent, found by QA)."""
+    names = original.skeleton.names
+    for j, (b, on) in sorted(targets.items()):
+        off = [int(k) for k in kidx[~on]]
+        if off and on.any():
+            shown = ", ".join(map(str, off[:6])) + (" ..." if len(off) > 6 else "")
+            warnings.warn(f"{original.source or 'clip'}: IK bone {names[j]!r} is off {names[b]!r} at key frame"
+                          f"{'s' if len(off) > 1 else ''} {shown}: it follows {names[b]!r} only in gaps whose keys "
+                          "both have it on the joint", stacklevel=2)
