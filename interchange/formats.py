@@ -192,8 +192,11 @@ def write_clip(clip: Clip, path, template=None, **opts) -> None:
     if template is not None and family(template) != fam:
         template = None
     if fam == "bvh":
+        if opts.get("variations"):
+            raise InputError(f"{path}: a BVH file holds one animation, not {len(opts['variations'])} variations: "
+                             "write .usda (a variant set) or .glb (one animation each)")
         from .bvh import write_bvh
-        return write_bvh(clip, path, **opts)
+        return write_bvh(clip, path, **{k: v for k, v in opts.items() if k != "variations"})
     if fam == "usd":
         from .usd import write_usd
         return write_usd(clip, path, template=template, **opts)

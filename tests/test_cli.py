@@ -276,3 +276,13 @@ def test_an_unwritable_output_is_named_as_given(tmp_path, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert f"{out}: cannot be written (Permission denied)" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == []          # nothing half-written, no temporary file
+
+
+def test_variations_into_a_bvh_is_one_line_before_the_work(tmp_path, capsys):
+    """BVH holds one animation: `--variations 3 -o out.bvh` ended in a traceback (exit 1)
+    after filling everything (found by QA)."""
+    out = tmp_path / "v.bvh"
+    assert run(WALK, "--keys", "30", "--variations", "3", "-o", out) == 2
+    err = capsys.readouterr().err
+    assert f"{out}: a BVH file holds one animation" in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not out.exists()
