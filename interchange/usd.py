@@ -742,8 +742,11 @@ def _authored_keys(stage, anim_path, tokens, keys_tc) -> dict:
     attr = prim.GetAttribute("joints")
     if not attr or [str(t) for t in (attr.Get() or [])] != list(tokens):
         return {}
+    Gf, *_, Vt = _pxr()
     out = {}
-    for name, type_name in (("translations", "float3[]"), ("rotations", "quatf[]"), ("scales", "half3[]")):
+    for name, type_name, arr, elem in (("translations", "float3[]", Vt.Vec3fArray, Gf.Vec3f),
+                                       ("rotations", "quatf[]", Vt.QuatfArray, Gf.Quatf),
+                                       ("scales", "half3[]", Vt.Vec3hArray, Gf.Vec3h)):
         a = prim.GetAttribute(name)
         if not a or str(a.GetTypeName()) != type_name:
             continue
@@ -754,7 +757,9 @@ def _authored_keys(stage, anim_path, tokens, keys_tc) -> dict:
             if i >= 0 and abs(have[i] - tc) < 1e-6:
                 v = a.Get(float(have[i]))
                 if v is not None and len(v) == len(tokens):
-                    vals[float(tc)] = v
+                    # an exporter's own element type (quath[] rotations, double3[] translations: the
+                    # schema's type is UsdSkel's) in the schema's, or it cannot be written (found by QA)
+                    vals[float(tc)] = v if isinstance(v, arr) else arr([elem(x) for x in v])
         out[name] = vals
     return out
 

@@ -522,3 +522,25 @@ def test_samples_on_a_finer_grid_are_frames(tmp_path):
     back = read_usd(out)
     assert np.nonzero(back.keys)[0].tolist() == [0, 1, 2, 3, 5, 6, 7, 8, 9, 10]
     assert rot_error(back.rotations, clip.rotations) < ROT_TOL
+
+
+def test_half_precision_rotations_an_exporter_wrote_fill_and_keep_their_keys(tmp_path):
+    """An animation whose rotations were written as quath[] (UsdSkel's schema says quatf[]):
+    read fine, then the fill failed at the very end, naming the output, with a dump of
+    quaternions (found by QA). The keys come back with their values, as float quaternions."""
+    from usdinbetween.runtime.cli import main
+    src = tmp_path / "half.usda"
+    text = (Path(__file__).resolve().parents[1] / "samples" / "stage.usda").read_text()
+    assert text.count("quatf[] rotations") == 1
+    src.write_text(text.replace("quatf[] rotations", "quath[] rotations"))
+    out = tmp_path / "half.out.usda"
+    assert main([str(src), "-o", str(out)]) == 0
+    s_out, s_src = Usd.Stage.Open(str(out)), Usd.Stage.Open(str(src))
+    a = UsdSkel.Animation(next(p for p in s_out.Traverse() if p.IsA(UsdSkel.Animation)))
+    b = UsdSkel.Animation(next(p for p in s_src.Traverse() if p.IsA(UsdSkel.Animation)))
+    keys = b.GetRotationsAttr().GetTimeSamples()
+    assert len(a.GetRotationsAttr().GetTimeSamples()) > len(keys) > 2
+    for t in keys:
+        got = np.array([[q.GetReal(), *q.GetImaginary()] for q in a.GetRotationsAttr().Get(t)])
+        want = np.array([[q.GetReal(), *q.GetImaginary()] for q in b.GetRotationsAttr().Get(t)], dtype=np.float64)
+        assert np.array_equal(got, want), t          # half -> float is exact
