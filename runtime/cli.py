@@ -350,6 +350,20 @@ def cmd_models(a) -> int:
     return 0
 
 
+def _file_space(clip) -> str:
+    """The file's own units and up axis (clips are read into centimetres, Y up: `info` said
+    that for a metre, Z-up USD; found by QA)."""
+    m = clip.meta
+    if m.get("format") == "usd" and m.get("metersPerUnit"):
+        mpu = float(m["metersPerUnit"])
+        unit = {1.0: "metres", 0.01: "centimetres", 0.001: "millimetres", 0.0254: "inches"}.get(
+            round(mpu, 6), f"{mpu:g} m per unit")
+        return f"{unit}, {m.get('upAxis') or 'Y'} up"
+    if m.get("format") == "gltf":
+        return "metres, Y up"
+    return f"{clip.skeleton.units.replace('meters', 'metres')}, {clip.skeleton.up_axis} up"
+
+
 def cmd_info(a) -> int:
     from usdinbetween.interchange import formats
     from usdinbetween.interchange.rigmap import RigMap
@@ -367,7 +381,7 @@ def cmd_info(a) -> int:
         return 0
     names, default = formats.list_animations(path)
     sk = clip.skeleton
-    print(f"{path}: {clip.num_frames} frames at {clip.fps:g} fps, {len(sk)} joints ({sk.units}, {sk.up_axis} up)")
+    print(f"{path}: {clip.num_frames} frames at {clip.fps:g} fps, {len(sk)} joints ({_file_space(clip)})")
     chosen = clip.meta.get("animation_path") or clip.meta.get("animation_name") or clip.name
     print(f"animations: {len(names)}")
     for k, n in enumerate(names):

@@ -544,3 +544,17 @@ def test_half_precision_rotations_an_exporter_wrote_fill_and_keep_their_keys(tmp
         got = np.array([[q.GetReal(), *q.GetImaginary()] for q in a.GetRotationsAttr().Get(t)])
         want = np.array([[q.GetReal(), *q.GetImaginary()] for q in b.GetRotationsAttr().Get(t)], dtype=np.float64)
         assert np.array_equal(got, want), t          # half -> float is exact
+
+
+def test_info_names_the_files_own_units_and_up_axis(tmp_path, capsys):
+    """`info` said "(centimeters, Y up)", the clip's internal space, for a metre, Z-up file
+    (found by QA)."""
+    from usdinbetween.runtime.cli import main
+    stage = Usd.Stage.CreateNew(str(tmp_path / "m.usda"))
+    src = Usd.Stage.Open(str(Path(__file__).resolve().parents[1] / "samples" / "stage.usda"))
+    stage.GetRootLayer().TransferContent(src.GetRootLayer())
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    stage.Save()
+    assert main(["info", str(tmp_path / "m.usda")]) == 0
+    assert "(metres, Z up)" in capsys.readouterr().out.splitlines()[0]
