@@ -362,6 +362,7 @@ class Inbetweener:
                             model=str(st.path))
         P = st.context_frames
         grid = {}   # the model-grid frames generated so far, by source-frame position (see _grid_key)
+        floor_of = np.full(T, np.nan)   # the floor each generated frame was held above
         for s, b in gaps_of(keys):
             a = s - 1
             n, step = resample.gap_plan(a, b, clip.fps, st.fps)
@@ -458,10 +459,17 @@ class Inbetweener:
                                                               self.ik_blend)
                 w_rot[gen] = fixed.rotations[gen]
                 gr.foot_ik, gr.sliding_before_cm, gr.sliding_after_cm = True, before, after
-                # and no foot below the floor the context and the key stand on
-                known = np.r_[np.arange(c), len(w_rot) - 1]
-                w_rot = footik.keep_above_floor(w_rot, w_pos[:, 0], w_pos, parents,
-                                                footik.floor_height(w_gpos, known), editable)
+                # and no foot below the floor the context and the key stand on; a context frame an
+                # earlier gap generated counts as that gap's floor, not its own height (a foot left 1 cm
+                # under lowered the next gap's floor by as much: 1.9-2.9 cm under the keys by the
+                # later gaps of the sample; found by QA)
+                carried = np.isfinite(floor_of[near]) & ~keys[near]
+                own = np.r_[np.flatnonzero(~carried), len(w_rot) - 1]
+                floor = footik.floor_height(w_gpos, own)
+                if carried.any():
+                    floor = min(floor, float(floor_of[near][carried].min()))
+                w_rot = footik.keep_above_floor(w_rot, w_pos[:, 0], w_pos, parents, floor, editable)
+                floor_of[s:b] = floor
             dp1, dr1 = _motion(w_rot[-2:], w_pos[-2:], parents)
             gr.junction_pos_cm, gr.junction_rot_deg = float(dp1[-1]), float(dr1[-1])
             # back onto the source frames strictly between the keys

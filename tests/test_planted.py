@@ -196,3 +196,25 @@ def test_no_foot_below_the_floor_by_hand():
         assert np.degrees(np.abs(np.arccos(np.clip(np.abs(np.sum(before * after, -1)), 0, 1)) * 2)).max() < 1e-4
     sunk_low = footik.global_positions(rot, sunk, parents)[5:12][:, footik.CONTACT_JOINTS, 1].min(axis=1)
     assert (sunk_low < floor - 5).all()                      # it really was below
+
+
+def test_later_gaps_keep_the_floor_of_the_keys():
+    """Each gap's floor came from its context, whose frames an earlier gap generated: a foot
+    left within the 1 cm margin lowered the next gap's floor by as much (the sample walk keyed
+    every 30 frames: 13 generated frames 1-2 cm under the keys' lowest foot; the USD sample at
+    24 fps 2.9 cm under; found by QA). No generated foot or toe more than the margin under the
+    lowest one of the authored frames."""
+    from pathlib import Path
+    from usdinbetween.interchange import formats
+    from usdinbetween.interchange.kinematics import clip_fk
+    from usdinbetween.runtime.inbetween import Inbetweener
+    c = formats.read_clip(str(Path(__file__).resolve().parents[1] / "samples" / "walk_lafan1.bvh"))
+    c.keys[:] = False
+    c.keys[:10] = True
+    c.keys[9::30] = True
+    c.keys[-1] = True
+    out, _ = Inbetweener().fill(c)
+    _, P = clip_fk(out)
+    low = P[:, footik.CONTACT_JOINTS, 1].min(axis=1)
+    floor = low[c.keys].min()
+    assert low[~c.keys].min() >= floor - footik.FLOOR_MARGIN_CM - 0.05, (low[~c.keys].min(), floor)
