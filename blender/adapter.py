@@ -296,6 +296,10 @@ def _muted(fc) -> bool:
     return bool(fc.mute or (fc.group is not None and getattr(fc.group, "mute", False)))
 
 
+def _any_muted(cb, path: str, n: int) -> bool:
+    return any((fc := cb.fcurves.find(path, index=i)) is not None and _muted(fc) for i in range(n))
+
+
 def _set_curve(cb, path: str, index: int, group: str, frames, values, constant=()) -> None:
     fc = cb.fcurves.find(path, index=index)
     if fc is not None and _muted(fc):
@@ -359,6 +363,10 @@ def write_action(rig: Rig, action, data: ActionData, clip: Clip, frames) -> None
         if not moves_l:
             moves_l = np.ptp(loc[:, b], axis=0).max() > 1e-7
         rpath, n = _rot_paths(mode)
+        # a channel with any component muted is left whole: the fill written into the others
+        # would play mixed with the muted one's pose value (found by review)
+        moves_r = moves_r and not _any_muted(cb, f'pose.bones["{name}"].{rpath}', n)
+        moves_l = moves_l and not _any_muted(cb, f'pose.bones["{name}"].location', 3)
         if moves_r:
             vals = np.empty((T, n))
             prev_q, prev_e = None, None

@@ -22,6 +22,8 @@ KNOWN = frozenset({
     "KHR_materials_clearcoat", "KHR_materials_ior", "KHR_materials_iridescence", "KHR_materials_sheen",
     "KHR_materials_specular", "KHR_materials_transmission", "KHR_materials_volume", "KHR_materials_anisotropy",
     "KHR_materials_dispersion", "KHR_materials_pbrSpecularGlossiness",
+    # VRM avatars: nodes, meshes, morph targets, materials and textures, no accessors or views
+    "VRM", "VRMC_vrm", "VRMC_springBone", "VRMC_node_constraint", "VRMC_materials_mtoon",
 })
 
 

@@ -408,9 +408,12 @@ def scenario_muted(out, bvh, keys, model=""):
                 kp.handle_right[1] += np.radians(90.0)
         fc.mute = True
         fc.update()
+    # one component only of the right arm's rotation: the whole rotation is left as it was
+    part = [fc for fc in adapter._fcurves(act, obj) if '"RightArm"' in fc.data_path and "rotation" in fc.data_path]
+    part[0].mute = True
     names = [pb.name for pb in obj.pose.bones]
     out["bones"] = names
-    out["muted_before"] = [[list(k.co) for k in fc.keyframe_points] for fc in muted]
+    out["muted_before"] = [[list(k.co) for k in fc.keyframe_points] for fc in muted + part]
     rig = adapter.rig_of(obj)
     data = adapter.read_action(rig, act)
     b = rig.bones.index("LeftArm")
@@ -421,7 +424,7 @@ def scenario_muted(out, bvh, keys, model=""):
     out["fill"] = _bl_run(bpy, "fill", replace=False)
     cb = adapter.channelbag(obj.animation_data.action, obj)
     out["muted_after"] = [[list(k.co) for k in cb.fcurves.find(fc.data_path, index=fc.array_index).keyframe_points]
-                          for fc in muted]
+                          for fc in muted + part]
 
 
 def scenario_all(out, zip_path, runs):
@@ -704,8 +707,9 @@ def test_muted_f_curves_are_left_out_as_blender_plays_them(blender):
     # read as Blender plays it: the muted arm holds its pose value, an unmuted leg moves
     assert d["read_arm_spread"] < 1e-9 and not d["read_arm_keyed"], d["read_arm_spread"]
     assert d["read_leg_spread"] > 0.05
-    # the muted keys (one turned 90 degrees) are the user's, untouched in the filled action
-    assert d["muted_after"] == d["muted_before"] and len(d["muted_before"]) >= 3
+    # the muted keys (one turned 90 degrees) are the user's, untouched in the filled action, and so
+    # is every component of a rotation with one component muted (the others would play mixed with it)
+    assert d["muted_after"] == d["muted_before"] and len(d["muted_before"]) >= 6
 
 
 def test_bad_input_is_one_clear_report_and_changes_nothing(blender):

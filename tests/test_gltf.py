@@ -776,6 +776,11 @@ def test_a_fill_in_place_leaves_no_unused_objects_and_keeps_the_mesh(tmp_path):
     write_gltf(read_gltf(mine), tmp_path / "ext-out.gltf", template=mine, replace=True)
     kept = load_json(tmp_path / "ext-out.gltf")["accessors"]
     assert len(kept) > pruned and kept[:len(g["accessors"])] == g["accessors"]
+    # a VRM avatar's extensions point at nodes, meshes and materials only: pruned as usual
+    g["extensionsUsed"] = ["VRMC_vrm", "VRMC_springBone", "KHR_materials_unlit"]
+    save_json(mine, g)
+    write_gltf(read_gltf(mine), tmp_path / "vrm-out.gltf", template=mine, replace=True)
+    assert len(load_json(tmp_path / "vrm-out.gltf")["accessors"]) == pruned
 
 
 def test_extras_of_this_tool_give_way_to_key_times_retimed_by_another(tmp_path):

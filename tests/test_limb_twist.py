@@ -133,3 +133,14 @@ def test_twist_bones_get_their_share_between_keys(helper):
     _, p_o = fk(out.rotations, out.positions, sk.parents)
     _, p_0 = fk(out0.rotations, out0.positions, sk.parents)
     assert np.abs(p_o - p_0).max() < 0.05
+
+
+@pytest.mark.parametrize("helper", [False, True], ids=["daz", "helper"])
+def test_a_twist_that_does_not_change_decides_nothing(helper):
+    """A held twist (or a one-frame clip) cannot tell Daz's style from a helper's: it was
+    decided by float noise, differently left and right on a symmetric rig (found by review).
+    No chain is read from its last segment; left and right are alike."""
+    sk, exp, clip, walk = _walk_on_genesis(lambda T: np.full(T, np.radians(10.0)), helper)
+    rm = RigMap.build(sk)
+    assert rm.limb_twists(clip) == []
+    assert rm.limb_twists(clip.slice(0, 1)) == []

@@ -86,8 +86,8 @@ def _share_limb_twist(out: Clip, rm: RigMap, original: Clip, kidx: np.ndarray) -
     lThighTwist, lForearmTwist) take the twist about the bone that the keys give them,
     slerped; the joint on the side the limb's twist was not read from (``rm.limb_twists``)
     gives it back: the joint above them where the limb took its last segment's twist, else
-    the next joint. Every joint's position and every mapped joint's rotation stay where
-    ``from_lafan1`` put them. Carried back, a segment kept its reference rotation: Daz's
+    the next joint. Every joint's position stays where ``from_lafan1`` put it, and every mapped
+    joint's direction (the one giving the twist back changes only in its twist about the bone). Carried back, a segment kept its reference rotation: Daz's
     twist bones went to 0 between keys and the bend bones carried the whole twist, jumping
     by it at every key."""
     src, ref = rm.source, rm.source_ref

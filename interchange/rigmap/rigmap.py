@@ -318,13 +318,14 @@ class RigMap:
             dp, dd, dc = (quat.mul_inv(G[:, k], ref[k]) for k in (a, segs[-1], cc))
             axis = np.asarray(CANONICAL[n])
             seg = signed_twist(quat.inv_mul(dp, dd), axis)
-            if np.abs(seg).max() < np.radians(0.5):
-                continue
+            if np.ptp(seg) < np.radians(0.5):
+                continue        # a twist that does not change (one frame, a held twist): nothing to tell the two apart
             tp, td = (signed_twist(quat.inv_mul(x, dc), axis) for x in (dp, dd))
             sc = seg - seg.mean()
             # the next joint follows the last segment: its twist from the first one moves with
-            # the segments' (+1), from the last one not (0); a helper it undoes: 0 and -1
-            if abs(np.mean(sc * (td - td.mean()))) <= abs(np.mean(sc * (tp - tp.mean()))):
+            # the segments' (+1), from the last one not (0); a helper it undoes: 0 and -1. Only
+            # clear evidence counts (a tie left it to float noise, found by review)
+            if abs(np.mean(sc * (td - td.mean()))) < 0.5 * abs(np.mean(sc * (tp - tp.mean()))):
                 out.append((n, a, segs, c))
                 follow[a] = segs[-1]
         return out[::-1]
