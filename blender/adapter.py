@@ -302,8 +302,6 @@ def _any_muted(cb, path: str, n: int) -> bool:
 
 def _set_curve(cb, path: str, index: int, group: str, frames, values, constant=()) -> None:
     fc = cb.fcurves.find(path, index=index)
-    if fc is not None and _muted(fc):
-        return          # the user's muted keys stay as they are (the channel was read as unkeyed)
     if fc is None:
         try:
             fc = cb.fcurves.new(path, index=index, group_name=group)        # Blender 4.4+ channelbag
@@ -363,8 +361,8 @@ def write_action(rig: Rig, action, data: ActionData, clip: Clip, frames) -> None
         if not moves_l:
             moves_l = np.ptp(loc[:, b], axis=0).max() > 1e-7
         rpath, n = _rot_paths(mode)
-        # a channel with any component muted is left whole: the fill written into the others
-        # would play mixed with the muted one's pose value (found by review)
+        # a channel with any component muted is left whole, the user's muted keys as they are
+        # (the fill written into the others would play mixed with the muted one's pose value)
         moves_r = moves_r and not _any_muted(cb, f'pose.bones["{name}"].{rpath}', n)
         moves_l = moves_l and not _any_muted(cb, f'pose.bones["{name}"].location', 3)
         if moves_r:

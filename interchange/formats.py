@@ -176,6 +176,13 @@ def split_animation(spec: str) -> tuple[str, str | None]:
     return str(spec), None
 
 
+def check_variations(path, k: int) -> None:
+    """Refuse K > 1 variations into a format that holds one animation (BVH)."""
+    if k > 1 and family(Path(path)) == "bvh":
+        raise InputError(f"{path}: a BVH file holds one animation, not {k} variations: write .usda (a variant set) "
+                         "or .glb (one animation each)")
+
+
 def write_clip(clip: Clip, path, template=None, **opts) -> None:
     """Write a clip by the output's extension. ``template`` (the original input) is
     passed on when it is of the same family (USD or glTF) and ignored otherwise."""
@@ -192,9 +199,7 @@ def write_clip(clip: Clip, path, template=None, **opts) -> None:
     if template is not None and family(template) != fam:
         template = None
     if fam == "bvh":
-        if opts.get("variations"):
-            raise InputError(f"{path}: a BVH file holds one animation, not {len(opts['variations'])} variations: "
-                             "write .usda (a variant set) or .glb (one animation each)")
+        check_variations(path, len(opts.get("variations") or ()))
         from .bvh import write_bvh
         return write_bvh(clip, path, **{k: v for k, v in opts.items() if k != "variations"})
     if fam == "usd":

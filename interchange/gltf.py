@@ -744,17 +744,16 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     extras = (anim.get("extras") or {}).get(EXTRAS_KEY) if isinstance(anim.get("extras"), dict) else None
     extras = extras if isinstance(extras, dict) else {}
     stored = extras.get("fps")
-    if isinstance(stored, (int, float)) and np.isfinite(stored) and stored > 0 and not _on_grid(
-            (all_t - t0) * limits.check_fps(f"{path}: animation {aname!r}", float(stored))):
+    stored = float(stored) if isinstance(stored, (int, float)) and np.isfinite(stored) and stored > 0 else None
+    if stored is not None and not _on_grid((all_t - t0) * limits.check_fps(f"{path}: animation {aname!r}", stored)):
         # written by this tool, then re-timed by another (a 24 fps re-export keeping the extras):
         # the key times say how the clip plays, not the note (it was read at 30 fps, keys moved; found by QA)
         warn.append(f"its usdinbetween extras say {stored:g} fps but its key times are not on that grid (re-timed by "
                     "another tool?): the extras are ignored")
-        extras = {}
+        extras, stored = {}, None
     if fps is None:
-        stored = extras.get("fps")
-        if isinstance(stored, (int, float)) and np.isfinite(stored) and stored > 0:
-            fps = float(stored)
+        if stored is not None:
+            fps = stored
         else:
             fps, w = _infer_fps(all_t)
             if w:

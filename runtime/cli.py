@@ -116,10 +116,8 @@ def cmd_fill(a) -> int:
     t0 = time.time()
     out_path = Path(a.output) if a.output else _default_out(a.file)
     check_not_input(out_path, a.file)
-    if (a.variations or 1) > 1 and out_path.suffix.lower() == ".bvh":
-        from usdinbetween.interchange.errors import InputError    # before the work (it was a traceback after it; QA)
-        raise InputError(f"{out_path}: a BVH file holds one animation, not {a.variations} variations: write .usda "
-                         "(a variant set) or .glb (one animation each)")
+    from usdinbetween.interchange.formats import check_variations
+    check_variations(out_path, a.variations or 1)   # before the work (it was a traceback after it; found by QA)
     clip = _read_input(a)
     if a.keys is not None:
         keys = parse_keys(a.keys, clip.num_frames, a.file)

@@ -463,11 +463,11 @@ class Inbetweener:
                 # earlier gap generated counts as that gap's floor, not its own height (a foot left 1 cm
                 # under lowered the next gap's floor by as much: 1.9-2.9 cm under the keys by the
                 # later gaps of the sample; found by QA)
-                carried = np.isfinite(floor_of[near]) & ~keys[near]
-                own = np.r_[np.flatnonzero(~carried), len(w_rot) - 1]
-                floor = footik.floor_height(w_gpos, own)
+                ctx_floor = floor_of[near]
+                carried = np.isfinite(ctx_floor) & ~keys[near]
+                floor = footik.floor_height(w_gpos, np.r_[np.flatnonzero(~carried), len(w_rot) - 1])
                 if carried.any():
-                    floor = min(floor, float(floor_of[near][carried].min()))
+                    floor = min(floor, float(ctx_floor[carried].min()))
                 w_rot = footik.keep_above_floor(w_rot, w_pos[:, 0], w_pos, parents, floor, editable)
                 floor_of[s:b] = floor
             dp1, dr1 = _motion(w_rot[-2:], w_pos[-2:], parents)

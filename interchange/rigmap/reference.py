@@ -98,7 +98,7 @@ def _leaf_direction(j, lafan, offsets, parents, local_rot, grot, end_sites, forw
         child = np.asarray(offsets[kids[0]], float)
         incoming = quat.inv_rotate(local_rot[j], off) if n > 1e-9 else child
         cos = float(np.dot(child, incoming) / (np.linalg.norm(child) * max(np.linalg.norm(incoming), 1e-12)))
-        leaf = not any(parents[c] == kids[0] for c in range(len(parents)))
+        leaf = kids[0] not in set(int(p) for p in parents)
         if (names is not None and END_MARKER.search(names[kids[0]])) or (leaf and cos > np.cos(np.radians(45.0))):
             return child
     if n > 1e-9 and np.abs(off).max() / n > np.cos(np.radians(5.0)):

@@ -293,18 +293,20 @@ class RigMap:
                     out.append((side + upper, int(a), [int(k) for k in up[up.index(a) + 1:]], int(j)))
         return out
 
-    def limb_twists(self, clip: Clip) -> list[tuple[str, int, list[int], int]]:
+    def limb_twists(self, clip: Clip, G=None) -> list[tuple[str, int, list[int], int]]:
         """The :meth:`limb_chains` whose twist is their last segment's in ``clip`` (on the
         source rig): where the next joint (knee, elbow, wrist) follows the last segment's
         twist about the limb, as on Daz (lShin inherits lThighTwist), not the first's (a
         twist helper whose turn the next joint undoes). Decided on the clip's frames: the next
         joint's twist about the limb, read from the first segment, moves with the segments'
         twist where it follows the last (slope 1, 0 from the last), not where it undoes it
-        (0, and -1 from the last). Chains whose segments do not twist are left out."""
+        (0, and -1 from the last). Chains whose segments do not twist are left out. ``G``: the
+        clip's global rotations when the caller has them (a turn of the whole clip changes nothing)."""
         chains = self.limb_chains()
         if not chains:
             return []
-        G, _ = fk(clip.rotations, clip.positions, self.source.parents)
+        if G is None:
+            G, _ = fk(clip.rotations, clip.positions, self.source.parents)
         ref = self.source_ref
         out = []
 
@@ -481,7 +483,7 @@ class RigMap:
         deltas = {tj: quat.mul_inv(Gs[:, sj], self.source_ref[sj])
                   for tj, sj in ((self.target.index(n), s) for n, s in self.mapping.items()) if sj is not None}
         tgt = self.target
-        for n, a, segs, _ in self.limb_twists(clip):
+        for n, a, segs, _ in self.limb_twists(clip, Gs):
             # the limb's twist about its own axis is its last segment's where the next joint
             # follows that one (Daz lThighTwist, whose twist the shin inherits): the first
             # segment's alone left that twist to the knee, elbow and wrist (a Daz rig with

@@ -257,7 +257,7 @@ def _parse_leg(rig: _Rig, start, hips, up):
     if toe_c:
         span = np.linalg.norm(endp - pts[ankle])
         leaf = path[-1]
-        if leaf not in rig.end and not rig.children[leaf] and not nm.END_MARKER.search(rig.names[leaf]) and len(path) > ankle + 1:
+        if leaf not in rig.end and not rig.children[leaf] and not nm.END_MARKER.search(rig.names[leaf]):
             # a leaf that is no end marker and has no End Site (glTF, USD) is a joint with a bone of
             # its own: the toe tip lies beyond it. Its length is unknown: the bone into it, at most
             # LaFAN1's toe (1/3 of ankle -> ball). Without it Daz's lToe, the last of lFoot >
