@@ -18,6 +18,7 @@ import contextlib
 import json
 import os
 import signal
+import stat
 import struct
 import tempfile
 import threading
@@ -32,6 +33,18 @@ _USD_EXT = (".usd", ".usda", ".usdc", ".usdz")
 _GLTF_EXT = (".gltf", ".glb")
 
 
+def _check_not_read_only(path: Path) -> None:
+    """Refuse to replace an existing file nobody may write (a version-controlled file not
+    checked out, a file locked by hand): the rename would replace it, even as root."""
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        return
+    if stat.S_ISREG(mode) and not mode & (stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH):
+        raise InputError(f"{path}: the output exists and is read-only (checked in to version control?); make it "
+                         "writable or choose another output")
+
+
 @contextlib.contextmanager
 def atomic_path(path, suffix: str | None = None):
     """Yield a temporary path in the target's folder; rename it onto ``path`` only if
@@ -41,6 +54,7 @@ def atomic_path(path, suffix: str | None = None):
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(f"{path}: output folder {folder} does not exist")
+    _check_not_read_only(path)
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix if suffix is not None else path.suffix,
                                    dir=folder)
@@ -249,8 +263,10 @@ def _same(a: Path, b: Path) -> bool:
 
 def check_not_input(out, *inputs) -> None:
     """Refuse an output path that names one of the inputs, or any file an input reads
-    (a USD layer, sublayer, reference, payload or asset; a glTF buffer or image)."""
+    (a USD layer, sublayer, reference, payload or asset; a glTF buffer or image), and an
+    existing read-only output (refused before the work, not at the rename)."""
     out = Path(out)
+    _check_not_read_only(out)
     for i in inputs:
         if i is None:
             continue

@@ -745,6 +745,11 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     extras = extras if isinstance(extras, dict) else {}
     stored = extras.get("fps")
     stored = float(stored) if isinstance(stored, (int, float)) and np.isfinite(stored) and stored > 0 else None
+    if stored is not None and not limits.MIN_FPS <= stored <= limits.MAX_FPS:
+        # a broken note (hand-edited, another tool's number): the key times decide, as for a re-timed file
+        warn.append(f"its usdinbetween extras say {stored:g} fps, outside {limits.MIN_FPS:g} to {limits.MAX_FPS:g} "
+                    "fps: the extras are ignored")
+        extras, stored = {}, None
     if stored is not None and not _on_grid((all_t - t0) * limits.check_fps(f"{path}: animation {aname!r}", stored)):
         # written by this tool, then re-timed by another (a 24 fps re-export keeping the extras):
         # the key times say how the clip plays, not the note (it was read at 30 fps, keys moved; found by QA)

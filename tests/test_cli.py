@@ -286,3 +286,26 @@ def test_variations_into_a_bvh_is_one_line_before_the_work(tmp_path, capsys):
     err = capsys.readouterr().err
     assert f"{out}: a BVH file holds one animation" in err and err.count("\n") == 1 and "Traceback" not in err
     assert not out.exists()
+
+
+def test_a_read_only_output_is_not_replaced(tmp_path, capsys, monkeypatch):
+    """An existing output nobody may write (a version-controlled file not checked out): the
+    atomic rename replaced it even so, as root or not (found by QA). Refused in one line,
+    before any work; the file is untouched. Made writable, it is replaced as usual."""
+    import stat
+    out = tmp_path / "out.bvh"
+    out.write_text("locked\n")
+    out.chmod(stat.S_IRUSR | stat.S_IRGRP | stat.S_IROTH)
+    from usdinbetween.runtime.inbetween import Inbetweener
+
+    def no_fill(*a, **k):
+        raise AssertionError("filled before refusing the output")
+    with monkeypatch.context() as m:                                  # refused before the fill, not after it
+        m.setattr(Inbetweener, "fill", no_fill)
+        assert run(WALK, "--keys", "0-9,40,70", "-o", out) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"usdinbetween: error: {out}: the output exists and is read-only (checked in to version control?); "
+                   "make it writable or choose another output"]
+    assert out.read_text() == "locked\n" and sorted(p.name for p in tmp_path.iterdir()) == ["out.bvh"]
+    out.chmod(0o644)
+    assert run(WALK, "--keys", "0-9,40,70", "-o", out) == 0 and out.read_text().startswith("HIERARCHY")

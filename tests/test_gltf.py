@@ -812,3 +812,19 @@ def test_extras_of_this_tool_give_way_to_key_times_retimed_by_another(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert read_gltf(p).fps == 30.0
+
+
+def test_an_absurd_extras_fps_gives_way_to_the_key_times(tmp_path):
+    """Extras saying 1e6 fps (hand-edited, or another tool's number) refused the whole file
+    (one line, exit 2, even with a frame rate given); the note is this tool's own, the key
+    times say how the clip plays: it is read from them, with a warning (found by QA)."""
+    p = tmp_path / "c.gltf"
+    write_gltf(synthetic_clip(T=25), p)
+    g = load_json(p)
+    g["animations"][0]["extras"]["usdinbetween"]["fps"] = 1.0e6
+    q = tmp_path / "absurd.gltf"
+    save_json(q, g)
+    for kw, fps in (({}, 30.0), ({"fps": 60.0}, 60.0)):
+        with pytest.warns(UserWarning, match="extras say 1e\\+06 fps, outside 0.1 to 1000 fps: the extras are ignored"):
+            c = read_gltf(q, **kw)
+        assert c.fps == fps and c.num_frames == 1 + 24 * round(fps / 30)

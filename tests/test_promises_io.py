@@ -74,6 +74,26 @@ formats.write_clip(clip, path)
 """, "take" + ext)
 
 
+@pytest.mark.parametrize("ext", [".bvh", ".usda", ".glb"])
+def test_writers_leave_a_read_only_file_alone(tmp_path, ext):
+    """The Python API, as the command line: an existing read-only file is not replaced by the
+    atomic rename (it was, the folder being writable)."""
+    pytest.importorskip("pxr") if ext.startswith(".usd") else None
+    from usdinbetween.interchange import formats
+    from usdinbetween.interchange.bvh import read_bvh
+    clip = read_bvh(str(TESTS.parent / "samples" / "walk_lafan1.bvh"))
+    out = tmp_path / ("take" + ext)
+    out.write_bytes(b"locked")
+    out.chmod(0o444)
+    with pytest.raises(InputError, match="take.*: the output exists and is read-only"):
+        formats.write_clip(clip, out)
+    from usdinbetween.interchange import fileio                  # every other output (JSON, PNG) too
+    with pytest.raises(InputError, match="read-only"):
+        with fileio.atomic_open(out, "w") as f:
+            f.write("replaced")
+    assert out.read_bytes() == b"locked" and [p.name for p in tmp_path.iterdir()] == [out.name]
+
+
 def test_cli_fill_output_is_atomic(tmp_path):
     """The command line, the model loaded, the output failing to be written."""
     (tmp_path / "in").mkdir()

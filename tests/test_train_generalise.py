@@ -360,3 +360,27 @@ def test_dropout_acts_while_training_only_and_is_kept_by_resume(dataset, tmp_pat
         assert torch.equal(g.step(*args)[3], ref)
     with pytest.raises(InputError, match="--dropout 0.0 \\(the run has 0.3\\)"):
         _train(dataset, run, "--iterations", "3", "--delta-interp", "--dropout", "0.0")
+
+
+def test_posture_jitter_turns_the_upper_body_of_chosen_windows_only():
+    names = lafan1().names
+    upper = loop.upper_body_joints()
+    assert [names[j] for j in upper] == ["Spine", "Spine1", "Spine2", "Neck", "Head", "LeftShoulder", "LeftArm",
+                                         "LeftForeArm", "LeftHand", "RightShoulder", "RightArm", "RightForeArm",
+                                         "RightHand"]
+    g = torch.Generator().manual_seed(3)
+    rot = torch.nn.functional.normalize(torch.randn(6, 9, 22, 4, generator=g), dim=-1)
+    sel = torch.tensor([True, False, True, True, False, True])
+    out = loop.posture_jitter(rot, sel, upper, 12.0, g)
+    legs = [j for j in range(22) if j not in upper]
+    assert torch.equal(out[:, :, legs], rot[:, :, legs])          # root and legs: contacts stay true
+    assert torch.equal(out[~sel], rot[~sel])
+    # the turn d = out * inv(rot): one rotation per window and joint, the same on every frame, at most 12 degrees
+    inv = rot * rot.new_tensor((1.0, -1.0, -1.0, -1.0))
+    from usdinbetween.train.model import quat_mul
+    d = quat_mul(out, inv)[:, :, upper]
+    d = d * torch.sign(d[..., :1])
+    np.testing.assert_allclose(d[sel].numpy(), d[sel][:, :1].expand_as(d[sel]).numpy(), atol=1e-5)
+    angle = np.degrees(2 * np.arccos(np.clip(d[sel][..., 0].numpy(), -1, 1)))
+    assert angle.max() <= 12.0 + 1e-3 and angle.max() > 6.0
+    np.testing.assert_allclose(out.norm(dim=-1).numpy(), 1.0, atol=1e-5)

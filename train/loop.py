@@ -36,7 +36,7 @@ from usdinbetween.interchange.skeleton import lafan1
 from .metrics import FEET
 from .splits import SPLITS
 from .model import (FEATURE_LAYOUT_VERSION, MIRROR_CONTACTS, MIRROR_POS_SIGN, MIRROR_QUAT_SIGN, NJ, Critics, Generator,
-                    ModelConfig, critic_features, interp_step, mirror_joints, param_count, torch_fk, velocity_step)
+                    ModelConfig, critic_features, interp_step, mirror_joints, quat_mul, param_count, torch_fk, velocity_step)
 
 @dataclass
 class TrainConfig:
@@ -72,6 +72,8 @@ class TrainConfig:
     inplace_p: float = 0.0             # share of training windows with the horizontal root motion removed (not in the paper)
     timewarp_p: float = 0.0            # share of batches played back at another speed (not in the paper)
     timewarp_max: float = 1.33         # speeds drawn log-uniformly in [1 / max, max]
+    posture_p: float = 0.0             # share of training windows whose upper-body joints get a constant random turn (not in the paper)
+    posture_deg: float = 10.0          # the turn's largest angle, degrees (drawn uniformly, random axis, per window and joint)
     ckpt_minutes: float = 3.0
     keep_at: str = ""                  # comma-separated iterations whose checkpoints are kept as checkpoint-<it>.pt
     log_every: int = 50
@@ -107,6 +109,29 @@ def time_warp(a, x):
     i0 = np.minimum(np.floor(x).astype(np.int64), a.shape[1] - 2)
     w = torch.as_tensor(x - i0, dtype=a.dtype, device=a.device).reshape((1, -1) + (1,) * (a.dim() - 2))
     return a[:, i0] * (1 - w) + a[:, i0 + 1] * w
+
+
+def upper_body_joints() -> list:
+    """LaFAN1 joints above the hips that do not belong to a leg: the spine, neck, head and arms."""
+    from usdinbetween.interchange.skeleton import lafan1
+    return [i for i, n in enumerate(lafan1().names) if i > 0 and not any(k in n for k in ("Leg", "Foot", "Toe"))]
+
+
+def posture_jitter(rot, sel, joints, max_deg: float, gen: torch.Generator | None = None):
+    """Another actor's posture on the same motion: each selected window (``sel`` (B,) bool) gets,
+    on each of ``joints``, one random rotation (uniform angle up to ``max_deg``, random axis)
+    premultiplied onto the joint's local rotation on every frame. The turn is constant over
+    the window, so timing, contacts (the legs are not touched) and hemisphere continuity are
+    kept. ``rot`` (B, T, J, 4) -> the same shape."""
+    B = rot.shape[0]
+    axis = torch.randn(B, len(joints), 3, generator=gen, device=rot.device, dtype=rot.dtype)
+    axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    half = torch.rand(B, len(joints), 1, generator=gen, device=rot.device, dtype=rot.dtype) * (math.radians(max_deg) / 2)
+    d = torch.cat([torch.cos(half), torch.sin(half) * axis], dim=-1)
+    d = torch.where(sel[:, None, None], d, d.new_tensor((1.0, 0.0, 0.0, 0.0)))
+    out = rot.clone()
+    out[:, :, joints] = quat_mul(d[:, None], rot[:, :, joints])
+    return out
 
 
 def feet_speed(gpos):
@@ -277,6 +302,7 @@ class Trainer:
         self.run = Path(cfg.run)
         self.skel = lafan1()
         self.swap = mirror_joints()
+        self.upper = upper_body_joints()
         self.run_avg = {}            # running means of the logged losses (kept in checkpoints)
 
     def log(self, *a):
@@ -433,6 +459,10 @@ class Trainer:
             ip_root, ip_con = self.inplace_data
             p = torch.where(sel[:, None, None], take(ip_root), p)
             c = torch.where(sel[:, None, None], take(ip_con), c)
+        if cfg.posture_p > 0:
+            sel = torch.from_numpy(self.rng.random(cfg.batch) < cfg.posture_p).to(self.device)
+            r = posture_jitter(r, sel, self.upper, cfg.posture_deg,
+                               torch.Generator(device=self.device).manual_seed(int(self.rng.integers(2 ** 62))))
         if speed != 1.0:
             r = r / r.norm(dim=-1, keepdim=True).clamp_min(1e-8)
             c = (c >= 0.5).to(c.dtype)
