@@ -384,3 +384,32 @@ def test_posture_jitter_turns_the_upper_body_of_chosen_windows_only():
     angle = np.degrees(2 * np.arccos(np.clip(d[sel][..., 0].numpy(), -1, 1)))
     assert angle.max() <= 12.0 + 1e-3 and angle.max() > 6.0
     np.testing.assert_allclose(out.norm(dim=-1).numpy(), 1.0, atol=1e-5)
+
+
+def test_reversed_windows_are_real_windows_played_backwards(dataset, tmp_path):
+    t = loop.Trainer(loop.TrainConfig(data=str(dataset), split="bandai", run=str(tmp_path / "rev"),
+                                      cache=str(tmp_path / "cache"), batch=16, reverse_p=0.5, window=50,
+                                      trans_min=20, trans_max=30, curriculum_epochs=0, mirror=False,
+                                      threads=1, model=ModelConfig(hidden=16).to_dict()))
+    t.load_data()
+    t.build()
+    root, con = t.data[1], t.data[2]
+    W = root.shape[1]
+    n_fwd = n_rev = 0
+    for _ in range(6):
+        r, p, c, n_past, L = t.sample()
+        span = p.shape[1]
+        starts = range(W - span + 1)
+        plain = torch.stack([root[:, s:s + span] for s in starts], 1)            # (N, starts, span, 3)
+        fwd = (p[:, None, None] - plain[None]).abs().amax(dim=(-1, -2)).flatten(1).amin(1) < 1e-6
+        rev = (p.flip(1)[:, None, None] - plain[None]).abs().amax(dim=(-1, -2)).flatten(1).amin(1) < 1e-6
+        assert bool((fwd | rev).all())                  # every row is a window, forwards or backwards
+        n_fwd, n_rev = n_fwd + int(fwd.sum()), n_rev + int((rev & ~fwd).sum())
+        # a reversed row's contacts are its window's, reversed with it
+        for i in torch.nonzero(rev & ~fwd).flatten().tolist():
+            k = int(((p[i].flip(0)[None, None] - plain).abs().amax(dim=(-1, -2)) < 1e-6).nonzero()[0][0])
+            s = int(((p[i].flip(0)[None] - plain[k]).abs().amax(dim=(-1, -2)) < 1e-6).nonzero()[0][0])
+            assert torch.equal(c[i].flip(0), con[k, s:s + span])
+            dots = (r[i].flip(0) * t.data[0][k, s:s + span]).sum(-1).abs()        # the same rotations, either sign
+            np.testing.assert_allclose(dots.numpy(), 1.0, atol=1e-5)
+    assert n_fwd > 10 and n_rev > 10

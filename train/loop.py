@@ -74,6 +74,7 @@ class TrainConfig:
     timewarp_max: float = 1.33         # speeds drawn log-uniformly in [1 / max, max]
     posture_p: float = 0.0             # share of training windows whose upper-body joints get a constant random turn (not in the paper)
     posture_deg: float = 10.0          # the turn's largest angle, degrees (drawn uniformly, random axis, per window and joint)
+    reverse_p: float = 0.0             # share of training windows played backwards (not in the paper)
     ckpt_minutes: float = 3.0
     keep_at: str = ""                  # comma-separated iterations whose checkpoints are kept as checkpoint-<it>.pt
     log_every: int = 50
@@ -466,6 +467,9 @@ class Trainer:
         if speed != 1.0:
             r = r / r.norm(dim=-1, keepdim=True).clamp_min(1e-8)
             c = (c >= 0.5).to(c.dtype)
+        if cfg.reverse_p > 0:
+            sel = torch.from_numpy(self.rng.random(cfg.batch) < cfg.reverse_p).to(self.device)
+            r, p, c = (torch.where(sel.reshape((-1,) + (1,) * (x.dim() - 1)), x.flip(1), x) for x in (r, p, c))
         if cfg.mirror and self.rng.random() < 0.5:
             r, p, c = mirror_batch(r, p, c, self.swap)
         return hemisphere_rule(r, n_past, n_past + L), p, c, n_past, L
