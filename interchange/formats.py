@@ -104,14 +104,21 @@ def _check_content(path: Path, fam: str) -> None:
         raise InputError(f"{path}: the extension says {ext} but {describe_content(head)}; check the file or rename it")
 
 
+# DCC and engine formats this tool does not read, and how to get a clip it does read
+_EXPORT_HINT = dict.fromkeys((".fbx", ".ma", ".mb", ".blend", ".max", ".c3d", ".uasset", ".anim"),
+                             " (export the clip as glTF .glb or USD: Blender, Maya, Unreal and Unity have glTF or "
+                             "USD exporters; MotionBuilder and mocap tools write BVH)")
+
+
 def _readable(path) -> tuple[Path, str]:
     """The path and format family of an input file that exists and whose content fits its
     extension; InputError otherwise."""
     p = Path(path)
     fam = family(p)
     if fam is None:
+        hint = _EXPORT_HINT.get(p.suffix.lower(), "")
         raise InputError(f"{path}: unsupported file type {p.suffix or '(no extension)'!r}; "
-                         f"expected one of {', '.join(READ_EXTENSIONS)}")
+                         f"expected one of {', '.join(READ_EXTENSIONS)}{hint}")
     if not p.is_file():
         raise InputError(f"{path}: no such file")
     _check_content(p, fam)
@@ -191,7 +198,8 @@ def write_clip(clip: Clip, path, template=None, **opts) -> None:
     ext = p.suffix.lower()
     if fam is None or ext not in WRITE_EXTENSIONS:
         hint = (" (.usdz packages are read, not written: write .usda or .usdc, which can sublayer the package, and "
-                "package it with UsdUtils.CreateNewUsdzPackage)") if ext == ".usdz" else ""
+                "package it with UsdUtils.CreateNewUsdzPackage)") if ext == ".usdz" else (
+            " (write .glb or .usd and import that into your DCC or engine)" if ext in _EXPORT_HINT else "")
         raise InputError(f"{path}: cannot write {ext or '(no extension)'!r}; expected one of "
                          f"{', '.join(WRITE_EXTENSIONS)}{hint}")
     src = clip.source if clip.source and Path(clip.source).exists() else None

@@ -155,10 +155,15 @@ def test_bandai_round_trips(tmp_path):
 def test_unknown_extensions(tmp_path):
     p = tmp_path / "x.fbx"
     p.write_text("Kaydara")
-    with pytest.raises(InputError, match="unsupported file type '.fbx'.*.bvh, .usd"):
+    with pytest.raises(InputError, match="unsupported file type '.fbx'.*.bvh, .usd.*export the clip as glTF .glb "
+                                         "or USD: Blender, Maya, Unreal and Unity"):
         read_clip(p)
-    with pytest.raises(InputError, match="cannot write '.fbx'"):
+    with pytest.raises(InputError, match="cannot write '.fbx'.*write .glb or .usd and import that"):
         write_clip(synthetic_bvh_clip(T=2), p)
+    q = tmp_path / "x.xyz"                     # no hint for a file type that is not a DCC's or an engine's
+    q.write_text("?")
+    with pytest.raises(InputError, match=r"'.xyz'; expected one of [.a-z, ]*$"):
+        read_clip(q)
     with pytest.raises(InputError, match="no such file"):
         read_clip(tmp_path / "missing.glb")
 
