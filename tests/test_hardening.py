@@ -124,7 +124,6 @@ def test_input_files_lists_every_layer():
     (["bvh/frame_time_1e6.bvh"], ["fps"]),
     (["gltf/last_key_1e5.gltf"], ["limit"]),
     (["gltf/key_3e38.gltf"], ["limit"]),
-    (["gltf/fps_1e9.gltf"], ["fps"]),
     (["usd/end_2e6.usda"], ["limit"]),
     (["usd/tcps_tiny.usda"], ["fps"]),
     (["usd/tcps_sublayer.usda", "usd/walk.usda"], ["timeCodesPerSecond"]),
@@ -133,6 +132,17 @@ def test_memory_and_time_bombs_are_refused_at_once(run, files, words):
     t0 = time.process_time()
     refused(run, files, lambda d: ["convert", d / files[0], d / "out.bvh"], *words)
     assert time.process_time() - t0 < 5.0
+
+
+def test_an_absurd_fps_in_this_tools_glTF_note_is_set_aside_not_obeyed(run):
+    """The extras' 1e9 fps would be a frame bomb if obeyed; it was refused, and with it a
+    file whose key times are fine. The note is set aside (one warning) and the key times
+    give the clip: 9 frames at 30 fps, read at once."""
+    f = "gltf/fps_1e9.gltf"
+    rc, out, lines = run([f], lambda d: ["convert", d / f, d / "out.bvh"], 0)
+    assert len(lines) == 1 and lines[0].startswith("usdinbetween: warning: ") and "fps_1e9.gltf" in lines[0]
+    assert "extras say 1e+09 fps, outside 0.1 to 1000 fps: the extras are ignored" in lines[0]
+    assert "9 frames on LaFAN1" in out
 
 
 def test_limits_are_declared_in_one_table():
