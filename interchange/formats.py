@@ -105,9 +105,9 @@ def _check_content(path: Path, fam: str) -> None:
 
 
 # DCC and engine formats this tool does not read, and how to get a clip it does read
-_EXPORT_HINT = dict.fromkeys((".fbx", ".ma", ".mb", ".blend", ".max", ".c3d", ".uasset", ".anim"),
-                             " (export the clip as glTF .glb or USD: Blender, Maya, Unreal and Unity have glTF or "
-                             "USD exporters; MotionBuilder and mocap tools write BVH)")
+_DCC_EXTENSIONS = frozenset((".fbx", ".ma", ".mb", ".blend", ".max", ".c3d", ".uasset", ".anim"))
+_EXPORT_HINT = (" (export the clip as glTF .glb or USD: Blender, Maya, Unreal and Unity have glTF or USD exporters; "
+                "MotionBuilder and mocap tools write BVH)")
 
 
 def _readable(path) -> tuple[Path, str]:
@@ -116,7 +116,7 @@ def _readable(path) -> tuple[Path, str]:
     p = Path(path)
     fam = family(p)
     if fam is None:
-        hint = _EXPORT_HINT.get(p.suffix.lower(), "")
+        hint = _EXPORT_HINT if p.suffix.lower() in _DCC_EXTENSIONS else ""
         raise InputError(f"{path}: unsupported file type {p.suffix or '(no extension)'!r}; "
                          f"expected one of {', '.join(READ_EXTENSIONS)}{hint}")
     if not p.is_file():
@@ -199,7 +199,7 @@ def write_clip(clip: Clip, path, template=None, **opts) -> None:
     if fam is None or ext not in WRITE_EXTENSIONS:
         hint = (" (.usdz packages are read, not written: write .usda or .usdc, which can sublayer the package, and "
                 "package it with UsdUtils.CreateNewUsdzPackage)") if ext == ".usdz" else (
-            " (write .glb or .usd and import that into your DCC or engine)" if ext in _EXPORT_HINT else "")
+            " (write .glb or .usd and import that into your DCC or engine)" if ext in _DCC_EXTENSIONS else "")
         raise InputError(f"{path}: cannot write {ext or '(no extension)'!r}; expected one of "
                          f"{', '.join(WRITE_EXTENSIONS)}{hint}")
     src = clip.source if clip.source and Path(clip.source).exists() else None

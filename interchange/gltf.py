@@ -750,7 +750,7 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
         warn.append(f"its usdinbetween extras say {stored:g} fps, outside {limits.MIN_FPS:g} to {limits.MAX_FPS:g} "
                     "fps: the extras are ignored")
         extras, stored = {}, None
-    if stored is not None and not _on_grid((all_t - t0) * limits.check_fps(f"{path}: animation {aname!r}", stored)):
+    if stored is not None and not _on_grid((all_t - t0) * stored):
         # written by this tool, then re-timed by another (a 24 fps re-export keeping the extras):
         # the key times say how the clip plays, not the note (it was read at 30 fps, keys moved; found by QA)
         warn.append(f"its usdinbetween extras say {stored:g} fps but its key times are not on that grid (re-timed by "

@@ -114,7 +114,6 @@ def time_warp(a, x):
 
 def upper_body_joints() -> list:
     """LaFAN1 joints above the hips that do not belong to a leg: the spine, neck, head and arms."""
-    from usdinbetween.interchange.skeleton import lafan1
     return [i for i, n in enumerate(lafan1().names) if i > 0 and not any(k in n for k in ("Leg", "Foot", "Toe"))]
 
 
