@@ -69,7 +69,7 @@ from . import gltfprune, limits, quat
 from .clip import Clip, clips_to_write
 from .errors import InputError
 from .fileio import atomic_open, check_not_input
-from .kinematics import fk
+from .kinematics import bind_pose_rotations, fk
 from .skeleton import Skeleton
 
 EXTENSIONS = (".gltf", ".glb")
@@ -429,6 +429,35 @@ class _Rig:
     frame_t: np.ndarray
     frame_s: float
     warnings: list
+    bind_q: np.ndarray | None = None   # (J, 4) local rotations of the inverse bind matrices' pose, where not rest
+
+
+def _bind_rotations(doc: _Doc, skin: dict, order: list, parents, rest_t, rest_q) -> np.ndarray | None:
+    """Local rotations of the pose the skin was bound in (its inverse bind matrices), or None
+    where there are none, they are not a pose of this skeleton, or it is the rest pose
+    (:func:`kinematics.bind_pose_rotations`). An exporter that writes the scene's current pose as
+    the nodes' transforms (a character posed when it was exported) gives a rest pose that is a
+    frame of motion; the bind pose is the rig's own standing one. The root keeps its node
+    rotation: the matrices also hold the mesh's transform at binding."""
+    if "inverseBindMatrices" not in skin:
+        return None
+    try:
+        ibm = _accessor(doc, skin["inverseBindMatrices"], "inverse bind matrices")
+    except InputError:
+        return None
+    joints = skin["joints"]
+    if ibm.shape != (len(joints), 16) or not np.isfinite(ibm).all():
+        return None
+    row = {j: k for k, j in enumerate(joints)}
+    world = np.tile(np.eye(4), (len(order), 1, 1))
+    known = np.array([n in row for n in order])
+    try:
+        for k, n in enumerate(order):
+            if n in row:
+                world[k] = np.linalg.inv(ibm[row[n]].reshape(4, 4).T)   # column-major
+    except np.linalg.LinAlgError:
+        return None
+    return bind_pose_rotations(world, parents, rest_t, rest_q, known, root_from_bind=False)
 
 
 def _rig(doc: _Doc, skin_index: int) -> _Rig:
@@ -515,7 +544,8 @@ def _rig(doc: _Doc, skin_index: int) -> _Rig:
             fq, ft, fs = quat.from_matrix(r), world[:3, 3].copy(), float(s.mean())
         else:
             warn.append("the nodes above the root joint have non-uniform or mirroring scale; their transform is ignored")
-    return _Rig(skin_index, order, parents, _node_names(doc, order), extra, rest_t, rest_q, fq, ft, fs, warn)
+    bind_q = _bind_rotations(doc, skin, order, parents, rest_t, rest_q)
+    return _Rig(skin_index, order, parents, _node_names(doc, order), extra, rest_t, rest_q, fq, ft, fs, warn, bind_q)
 
 
 # --- animations -------------------------------------------------------------------
@@ -802,6 +832,10 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     rest_rot = rig.rest_q.copy()
     offsets[0] = quat.rotate(rig.frame_q, rig.rest_t[0]) * sc + rig.frame_t * 100.0
     rest_rot[0] = quat.mul(rig.frame_q, rest_rot[0])
+    bind_rot = None
+    if rig.bind_q is not None:
+        bind_rot = rig.bind_q.copy()
+        bind_rot[0] = rest_rot[0]
     pos = pos * sc
     pos[:, 0] = quat.rotate(rig.frame_q, pos[:, 0]) + rig.frame_t * 100.0
     rot[:, 0] = quat.mul(rig.frame_q, rot[:, 0])
@@ -815,7 +849,8 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
         warnings.warn(f"{path}: {w}", stacklevel=2)
     skin = doc.gltf["skins"][rig.skin]
     skeleton = Skeleton(names=rig.names, parents=rig.parents, offsets=offsets, rest_rotations=rest_rot,
-                        units="centimeters", up_axis="Y", name=skin.get("name") or Path(path).stem)
+                        units="centimeters", up_axis="Y", name=skin.get("name") or Path(path).stem,
+                        bind_rotations=bind_rot)
     meta = dict(format="gltf", path=str(Path(path).resolve()), skin=rig.skin, joint_nodes=list(rig.nodes),
                 extra_root=rig.extra_root, animation=ai, animation_name=aname, time_offset=t0, key_times=key_times,
                 source_animation_name=raw_name,

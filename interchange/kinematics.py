@@ -58,3 +58,51 @@ def clip_fk(clip) -> tuple[np.ndarray, np.ndarray]:
 def rest_fk(skeleton) -> tuple[np.ndarray, np.ndarray]:
     """Global rotations and positions of a skeleton's rest pose."""
     return fk(skeleton.rest_rotations, skeleton.offsets, skeleton.parents)
+
+
+def bind_pose_rotations(world: np.ndarray, parents, rest_t: np.ndarray, rest_q: np.ndarray, known=None,
+                        root_from_bind: bool = True, tol: float = 0.02) -> np.ndarray | None:
+    """Local rotations (J, 4) of the bind pose a file gives as joint world matrices (J, 4, 4),
+    column vectors: USD ``bindTransforms`` (transposed), the inverses of glTF's inverse bind
+    matrices. A joint not ``known`` (a node between skin joints) stands at its rest transform
+    under its parent; the root keeps its rest rotation unless ``root_from_bind``.
+
+    None where the matrices are not a pose of this skeleton (bones are rigid: more than a tenth
+    of them a bind length off their rest length by over ``tol``, as identity matrices give), a
+    joint's matrix is singular or mirrored, or the pose is the rest pose (every joint within
+    1 deg)."""
+    world = np.asarray(world, dtype=np.float64)
+    J = len(parents)
+    known = np.ones(J, bool) if known is None else np.asarray(known, bool)
+    if world.shape != (J, 4, 4) or not np.isfinite(world[known]).all():
+        return None
+    W, have = world.copy(), known.copy()
+    for j in range(J):
+        p = parents[j]
+        if not have[j] and p >= 0 and have[p]:
+            m = np.eye(4)
+            m[:3, :3], m[:3, 3] = quat.to_matrix(rest_q[j]), rest_t[j]
+            W[j], have[j] = W[p] @ m, True
+    out = np.array(rest_q, dtype=np.float64, copy=True)
+    bones, off = 0, 0
+    for j in range(J):
+        p = parents[j]
+        if p < 0 and not root_from_bind or not have[j] or (p >= 0 and not have[p]):
+            continue
+        try:
+            local = W[j] if p < 0 else np.linalg.solve(W[p], W[j])
+        except np.linalg.LinAlgError:
+            return None
+        s = np.linalg.norm(local[:3, :3], axis=0)
+        if (s < 1e-9).any() or np.linalg.det(local[:3, :3]) <= 0:
+            return None
+        out[j] = quat.from_matrix(local[:3, :3] / s)
+        rest_len = float(np.linalg.norm(rest_t[j]))
+        if p >= 0 and rest_len > 1e-6:
+            bones += 1
+            off += abs(np.linalg.norm(local[:3, 3]) - rest_len) > tol * rest_len
+    if bones and off > 0.1 * bones:
+        return None
+    if (quat.angle(out, rest_q) < np.radians(1.0)).all():
+        return None
+    return out

@@ -18,7 +18,9 @@ class Skeleton:
     ``offsets`` are the local bone translations (J, 3) in ``units``; ``rest_rotations``
     (J, 4, w-first) the local rotations of the rig's rest pose (identity for BVH).
     ``end_sites`` maps a joint index to the offsets of its BVH End Site children, kept so
-    that a BVH written back keeps them.
+    that a BVH written back keeps them. ``bind_rotations`` (J, 4), where the file has one that
+    is not its rest pose: the local rotations of the pose the rig was skinned in (USD
+    ``bindTransforms``); the rig map calibrates on it before the rest pose.
     """
 
     names: list[str]
@@ -30,6 +32,7 @@ class Skeleton:
     name: str = ""
     end_sites: dict[int, list[np.ndarray]] = field(default_factory=dict)
     channels: list[list[str]] | None = None  # BVH channel names per joint, when read from BVH
+    bind_rotations: np.ndarray | None = None
 
     def __post_init__(self):
         self.names = list(self.names)
@@ -47,6 +50,8 @@ class Skeleton:
         if self.rest_rotations is None:
             self.rest_rotations = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
         self.rest_rotations = np.asarray(self.rest_rotations, dtype=np.float64).reshape(n, 4)
+        if self.bind_rotations is not None:
+            self.bind_rotations = np.asarray(self.bind_rotations, dtype=np.float64).reshape(n, 4)
 
     def __len__(self) -> int:
         return len(self.names)
@@ -71,7 +76,8 @@ class Skeleton:
         d = dict(names=list(self.names), parents=self.parents.copy(), offsets=self.offsets.copy(),
                  rest_rotations=self.rest_rotations.copy(), units=self.units, up_axis=self.up_axis,
                  name=self.name, end_sites={k: [o.copy() for o in v] for k, v in self.end_sites.items()},
-                 channels=[list(c) for c in self.channels] if self.channels else None)
+                 channels=[list(c) for c in self.channels] if self.channels else None,
+                 bind_rotations=None if self.bind_rotations is None else self.bind_rotations.copy())
         d.update(changes)
         return Skeleton(**d)
 

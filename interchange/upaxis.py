@@ -112,6 +112,8 @@ def rebase_bones(clip, q):
     qi = quat.inv(q)
     rot = quat.mul(quat.mul(q, clip.rotations), qi)
     pos = quat.rotate(q, clip.positions)
+    bind = clip.skeleton.bind_rotations
     sk = clip.skeleton.copy(offsets=quat.rotate(q, clip.skeleton.offsets),
-                            rest_rotations=quat.mul(quat.mul(q, clip.skeleton.rest_rotations), qi))
+                            rest_rotations=quat.mul(quat.mul(q, clip.skeleton.rest_rotations), qi),
+                            bind_rotations=None if bind is None else quat.mul(quat.mul(q, bind), qi))
     return clip.copy(skeleton=sk, rotations=rot, positions=pos)

@@ -75,6 +75,7 @@ import numpy as np
 from . import quat
 from .clip import Clip, clips_to_write
 from .errors import AmbiguousInputError, InputError
+from .kinematics import bind_pose_rotations
 from . import limits
 from .fileio import atomic_path, check_not_input, check_usd_layers
 from .skeleton import Skeleton
@@ -299,6 +300,7 @@ class _SkelInfo:
     meters_per_unit: float
     up_axis: str
     warnings: list
+    bind_q: np.ndarray | None = None   # (Jc, 4) local rotations of bindTransforms, where they differ from rest
 
 
 def _skeleton_info(stage, prim, path: str, time: float) -> _SkelInfo:
@@ -354,6 +356,7 @@ def _skeleton_info(stage, prim, path: str, time: float) -> _SkelInfo:
     rest_t, rest_q, rest_s = _decompose(local, f"{where} rest transforms")
     if not np.allclose(rest_s, 1.0, atol=1e-4):
         warn.append("rest transforms carry scale; scale is ignored")
+    bind_q = _bind_rotations(skel, parents, rest_t, rest_q) if rest is not None and len(rest) == J else None
 
     names = _joint_names(skel, tokens)
     roots = np.nonzero(parents < 0)[0]
@@ -367,6 +370,8 @@ def _skeleton_info(stage, prim, path: str, time: float) -> _SkelInfo:
         rest_t = np.concatenate([np.zeros((1, 3)), rest_t])
         rest_q = np.concatenate([quat.identity((1,)), rest_q])
         rest_s = np.concatenate([np.ones((1, 3)), rest_s])
+        if bind_q is not None:
+            bind_q = np.concatenate([quat.identity((1,)), bind_q])
 
     mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
     if not (np.isfinite(mpu) and mpu > 0):
@@ -391,7 +396,23 @@ def _skeleton_info(stage, prim, path: str, time: float) -> _SkelInfo:
     elif up != "Y":
         raise InputError(f"{path}: upAxis {up!r} is neither Y nor Z")
     return _SkelInfo(str(prim.GetPath()), tokens, names, parents, rest_t, rest_q, rest_s, synthetic,
-                     fq, ft, fs, mpu, up, warn)
+                     fq, ft, fs, mpu, up, warn, bind_q)
+
+
+def _bind_rotations(skel, parents: np.ndarray, rest_t: np.ndarray, rest_q: np.ndarray) -> np.ndarray | None:
+    """Local rotations (J, 4) of the Skeleton's ``bindTransforms`` (the pose it was skinned in),
+    or None where they are missing, not a pose of this skeleton or the rest pose's own
+    (:func:`kinematics.bind_pose_rotations`).
+
+    Blender's USD exporter writes ``restTransforms`` as a frame of the animation and the
+    armature's rest only in ``bindTransforms``: a rig map calibrated on that "rest" took a
+    walking frame for the standing reference (its fills 0.7 cm further from the capture, found
+    by QA). The reader keeps ``restTransforms`` as the rest (what an unanimated joint shows)."""
+    bind = skel.GetBindTransformsAttr().Get()
+    if bind is None or len(bind) != len(parents):
+        return None
+    world = np.swapaxes(np.asarray(bind, dtype=np.float64).reshape(-1, 4, 4), 1, 2)   # row -> column vectors
+    return bind_pose_rotations(world, parents, rest_t, rest_q)
 
 
 def _bound_animation(stage, skel_prim, path: str, animation=None):
@@ -576,6 +597,10 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
     rest_rot = info.rest_q.copy()
     pos = pos * sc
     rest_rot[0] = quat.mul(info.frame_q, rest_rot[0])
+    bind_rot = None
+    if info.bind_q is not None:
+        bind_rot = info.bind_q.copy()
+        bind_rot[0] = quat.mul(info.frame_q, bind_rot[0])
     offsets[0] = quat.rotate(info.frame_q, info.rest_t[0]) * sc + info.frame_t
     rot[:, 0] = quat.mul(info.frame_q, rot[:, 0])
     pos[:, 0] = quat.rotate(info.frame_q, pos[:, 0]) + info.frame_t
@@ -614,7 +639,7 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
     for w in warn:
         warnings.warn(f"{path}: {w}", stacklevel=2)
     skeleton = Skeleton(names=info.names, parents=info.parents, offsets=offsets, rest_rotations=rest_rot,
-                        units="centimeters", up_axis="Y", name=skel_prim.GetName())
+                        units="centimeters", up_axis="Y", name=skel_prim.GetName(), bind_rotations=bind_rot)
     meta = dict(format="usd", path=str(Path(path).resolve()), skeleton_path=info.prim_path,
                 animation_path=str(anim_prim.GetPath()), metersPerUnit=info.meters_per_unit,
                 upAxis=info.up_axis, start_time_code=start, end_time_code=end, timeCodesPerSecond=tcps,

@@ -110,6 +110,16 @@ def _read_spec(spec, animation=None, **opts):
     return path, _read(path, **opts)
 
 
+def every_frame_hint(path) -> str:
+    """What to do with a clip keyed on every frame: most exporters bake (sample) animation."""
+    ext = Path(str(path)).suffix.lower()
+    if ext == ".bvh":
+        return "a BVH has a pose on every frame: choose the keys with --keys FRAMES or --keys STRIDE"
+    return ("the exporter sampled the animation on every frame, as Blender's USD export always does and its glTF "
+            "export unless 'Always Sample Animations' is off: export the keys only, or choose them here with "
+            "--keys FRAMES (0-9,40,70) or --keys STRIDE")
+
+
 def cmd_fill(a) -> int:
     from usdinbetween.interchange.fileio import check_not_input
     from usdinbetween.runtime.inbetween import Inbetweener, gaps_of
@@ -135,7 +145,7 @@ def cmd_fill(a) -> int:
                          "the instance (or write another format with -o)")
     gaps = gaps_of(clip.keys)
     if not gaps and clip.keys.all():
-        print(f"{a.file}: every frame is a key; nothing to fill" + (" (BVH: choose keys with --keys)" if a.file.lower().endswith(".bvh") else ""))
+        print(f"{a.file}: every frame is a key; nothing to fill ({every_frame_hint(a.file)})")
         return 0
     # keys with no frame between them still leave the frames outside them: held, and said so
     lafan, rm = _to_lafan(clip, a.rig_map, a.file)
@@ -392,7 +402,8 @@ def cmd_info(a) -> int:
     keys = [int(i) for i in clip.keys.nonzero()[0]]
     gaps = [(keys[i], keys[i + 1]) for i in range(len(keys) - 1) if keys[i + 1] - keys[i] > 1]
     print(f"keys: {len(keys)} authored frames; gaps to fill: {len(gaps)}"
-          + (": " + ", ".join(f"{s + 1}-{e - 1}" for s, e in gaps[:20]) + (" ..." if len(gaps) > 20 else "") if gaps else ""))
+          + (": " + ", ".join(f"{s + 1}-{e - 1}" for s, e in gaps[:20]) + (" ..." if len(gaps) > 20 else "") if gaps else
+             f" (every frame is a key: {every_frame_hint(a.file)})" if len(keys) == clip.num_frames > 1 else ""))
     why = lafan1_clip_mismatch(clip)
     if why is None:
         print("rig: LaFAN1 (no mapping needed)")

@@ -828,3 +828,59 @@ def test_an_absurd_extras_fps_gives_way_to_the_key_times(tmp_path):
         with pytest.warns(UserWarning, match="extras say 1e\\+06 fps, outside 0.1 to 1000 fps: the extras are ignored"):
             c = read_gltf(q, **kw)
         assert c.fps == fps and c.num_frames == 1 + 24 * round(fps / 30)
+
+
+def test_a_rig_exported_posed_is_calibrated_on_its_inverse_bind_matrices(tmp_path):
+    """An exporter that writes the scene's current pose as the joint nodes' transforms (the
+    character posed mid-walk when it was exported) gives a "rest pose" that is a frame of
+    motion; the skin's inverse bind matrices keep the pose it was bound in. The rig map
+    calibrates on that: the posed file fills as the file exported at rest does, and closer to
+    the capture than a calibration on the posed nodes (the same file without its matrices)."""
+    from usdinbetween.interchange.formats import read_clip
+    from usdinbetween.interchange.kinematics import clip_fk
+    from usdinbetween.runtime.cli import main
+    walk = tmp_path / "walk.glb"
+    assert main(["convert", "samples/walk_lafan1.bvh", str(walk), "--template", "samples/stage.glb"]) == 0
+    gt = read_clip(str(walk), animation="walk_lafan1")
+    assert _glb_parts(walk)[0]["skins"][0].get("inverseBindMatrices") is not None
+    pose = gt.rotations[30]
+
+    def posed(name, keep_matrices):
+        doc, blob = _glb_parts(walk)
+        for j, node in enumerate(gt.meta["joint_nodes"][1:], start=1):   # the root keeps its place
+            w, x, y, z = pose[j]
+            doc["nodes"][node]["rotation"] = [float(x), float(y), float(z), float(w)]
+        if not keep_matrices:
+            for skin in doc["skins"]:
+                skin.pop("inverseBindMatrices", None)
+        p = tmp_path / name
+        _write_glb(p, doc, blob)
+        return p
+
+    keys = np.zeros(gt.num_frames, bool)
+    keys[[*range(10), 40, 70, 100]] = True
+    err = {}
+    for name, src in (("rest", walk), ("posed", posed("posed.glb", True)), ("posed_no_ibm", posed("posed_no_ibm.glb", False))):
+        out = tmp_path / f"{name}.out.glb"
+        assert main([str(src), "--animation", "walk_lafan1", "--keys", "0-9,40,70,100", "-o", str(out)]) == 0
+        got = read_clip(str(out), animation="walk_lafan1")
+        d = np.linalg.norm(clip_fk(got)[1] - clip_fk(gt)[1], axis=-1)[:101]
+        err[name] = float(d[~keys[:101]].mean())
+    assert abs(err["posed"] - err["rest"]) < 0.01, err
+    assert err["posed"] < err["posed_no_ibm"] - 0.5, err
+
+
+def _glb_parts(path):
+    raw = Path(path).read_bytes()
+    n = struct.unpack_from("<I", raw, 12)[0]
+    doc = json.loads(raw[20:20 + n])
+    m = struct.unpack_from("<I", raw, 20 + n)[0]
+    return doc, raw[28 + n:28 + n + m]
+
+
+def _write_glb(path, doc, blob):
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    blob = blob + b"\0" * (-len(blob) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(blob), 0x004E4942) + blob
+    Path(path).write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body)

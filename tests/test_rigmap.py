@@ -204,3 +204,32 @@ def test_body_frame_by_hand():
         assert abs(hip_axis[2]) < 1e-9 and hip_axis[0] > 19.0
     # the same standing pose anywhere in the world: the same frame
     np.testing.assert_allclose(body_frame(g + [500.0, 0.0, -300.0], 0, 1, 2, 3), body_frame(g, 0, 1, 2, 3), atol=1e-12)
+
+
+def test_bind_pose_rotations_by_hand():
+    """A chain of three 10 cm bones along +X at rest; bound with the middle joint turned 90 deg
+    about +Z (the last bone then points along +Y). Its local rotation is (cos 45, 0, 0, sin 45),
+    the others are identity. Matrices that are not a pose of the chain (identity ones, as some
+    exporters write, or bones of another length) and the rest pose itself give None."""
+    from usdinbetween.interchange.kinematics import bind_pose_rotations
+    parents = np.array([-1, 0, 1])
+    rest_t = np.array([[0.0, 0, 0], [10.0, 0, 0], [10.0, 0, 0]])
+    rest_q = np.tile([1.0, 0, 0, 0], (3, 1))
+    w = np.tile(np.eye(4), (3, 1, 1))
+    w[1][:3, 3] = [10, 0, 0]
+    w[1][:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    w[2][:3, :3] = w[1][:3, :3]
+    w[2][:3, 3] = [10, 10, 0]
+    got = bind_pose_rotations(w, parents, rest_t, rest_q)
+    s = np.sqrt(0.5)
+    assert np.allclose(got, [[1, 0, 0, 0], [s, 0, 0, s], [1, 0, 0, 0]], atol=1e-12)
+    assert bind_pose_rotations(np.tile(np.eye(4), (3, 1, 1)), parents, rest_t, rest_q) is None
+    longer = w.copy()
+    longer[2][:3, 3] = [10, 13, 0]
+    assert bind_pose_rotations(longer, parents, rest_t, rest_q) is None
+    at_rest = np.tile(np.eye(4), (3, 1, 1))
+    at_rest[1][:3, 3], at_rest[2][:3, 3] = [10, 0, 0], [20, 0, 0]
+    assert bind_pose_rotations(at_rest, parents, rest_t, rest_q) is None
+    # a joint with no matrix (a node between skin joints) stands at rest under its parent
+    known = np.array([True, True, False])
+    assert np.allclose(bind_pose_rotations(w, parents, rest_t, rest_q, known), got, atol=1e-12)

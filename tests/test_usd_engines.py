@@ -236,3 +236,74 @@ def test_an_animation_inside_an_instance_is_refused_before_the_work(tmp_path, ca
     err = capsys.readouterr().err
     assert "wrap.usda: the animation" in err and "instanceable" in err and not (tmp_path / "o.usda").exists()
     assert main([str(tmp_path / "wrap.usda"), "-o", str(tmp_path / "o.glb")]) == 0     # another format is fine
+
+
+BLENDER_USD = "tests/fixtures/blender/walk_ue5_blender.usda"   # scripts/make_blender_usd_fixture.py
+
+
+def _gap_error(path, out, keys):
+    """Mean joint distance (cm) of ``out``'s frames between the keys from ``path``'s (the capture)."""
+    from usdinbetween.interchange.formats import read_clip
+    from usdinbetween.interchange.kinematics import clip_fk
+    gt, got = clip_fk(read_clip(str(path)))[1], clip_fk(read_clip(str(out)))[1]
+    return float(np.linalg.norm(got - gt, axis=-1)[~keys].mean())
+
+
+def test_a_blender_usd_export_is_calibrated_on_its_bind_pose(tmp_path, capsys):
+    """Blender 5.0 writes a Skeleton's restTransforms as a frame of the animation (here the
+    walk's first frame, pelvis 93.2 cm up and turned 9 deg) and the armature's rest only in
+    bindTransforms. The rig map calibrates on the bind pose: the fill is the one of the same
+    file with its restTransforms deleted (UsdSkel then derives the rest from the bind), and it
+    is closer to the capture than a fill calibrated on the animated "rest"."""
+    st = Usd.Stage.Open(BLENDER_USD)
+    skel = next(UsdSkel.Skeleton(p) for p in st.Traverse() if p.IsA(UsdSkel.Skeleton))
+    anim = next(UsdSkel.Animation(p) for p in st.Traverse() if p.IsA(UsdSkel.Animation))
+    rest, bind = skel.GetRestTransformsAttr().Get(), skel.GetBindTransformsAttr().Get()
+    # the file is as described: its rest pose's pelvis is the first frame's, not the bind pose's
+    q0 = anim.GetRotationsAttr().Get(0.0)[1]
+    assert np.allclose(Gf_quat(rest[1]), [q0.GetReal(), *q0.GetImaginary()], atol=1e-5)
+    assert not np.allclose(Gf_quat(rest[1]), Gf_quat(np.asarray(bind[1]) @ np.linalg.inv(bind[0])), atol=1e-2)
+
+    def variant(name, edit):
+        p = tmp_path / name
+        stage = Usd.Stage.Open(BLENDER_USD)
+        stage.Flatten().Export(str(p))
+        stage = Usd.Stage.Open(str(p))
+        s = UsdSkel.Skeleton(stage.GetPrimAtPath(skel.GetPath()))
+        edit(s)
+        stage.GetRootLayer().Save()
+        return p
+
+    no_rest = variant("no_rest.usda", lambda s: s.GetRestTransformsAttr().Block())
+    rest_as_bind = variant("rest_as_bind.usda", lambda s: s.GetBindTransformsAttr().Set(
+        UsdSkel.ConcatJointTransforms(UsdSkel.Topology(s.GetJointsAttr().Get()), rest)))
+    keys = np.zeros(61, bool)
+    keys[[*range(10), 30, 60]] = True
+    err = {}
+    for name, src in (("blender", BLENDER_USD), ("no_rest", no_rest), ("rest_as_bind", rest_as_bind)):
+        out = tmp_path / f"{name}.out.usda"
+        assert main([str(src), "--keys", "0-9,30,60", "-o", str(out)]) == 0
+        err[name] = _gap_error(BLENDER_USD, out, keys)
+    assert abs(err["blender"] - err["no_rest"]) < 0.01, err
+    assert err["blender"] < err["rest_as_bind"] - 0.5, err
+    capsys.readouterr()
+    assert main(["info", BLENDER_USD]) == 0
+    assert "calibrated on the bind pose" in capsys.readouterr().out
+
+
+def Gf_quat(m):
+    """(w, x, y, z) of a row-vector Gf.Matrix4d's rotation."""
+    from pxr import Gf
+    q = Gf.Matrix4d(m).ExtractRotationQuat()
+    return [q.GetReal(), *q.GetImaginary()]
+
+
+def test_a_clip_sampled_on_every_frame_says_how_to_choose_keys(tmp_path, capsys):
+    """Blender's USD export samples every frame: nothing to fill, no file, and the way out named
+    (--keys), in the fill and in info."""
+    out = tmp_path / "o.usda"
+    assert main([BLENDER_USD, "-o", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert "every frame is a key" in said and "--keys" in said and "sampled" in said and not out.exists()
+    assert main(["info", BLENDER_USD]) == 0
+    assert "gaps to fill: 0 (every frame is a key" in capsys.readouterr().out

@@ -103,6 +103,14 @@ def _transfer(deltas_known: dict[int, np.ndarray], ref: np.ndarray, parents, res
     return quat.normalize(G)
 
 
+def _own_poses(src: Skeleton) -> list[tuple[np.ndarray, str]]:
+    """The rig's own reference poses, best first: the pose it was skinned in where the file
+    has one apart from its rest pose (Blender's USD rest pose is a frame of the animation),
+    then the rest pose."""
+    bind = [] if src.bind_rotations is None else [(src.bind_rotations, "bind pose")]
+    return bind + [(src.rest_rotations, "rest pose")]
+
+
 def _preset_poses(preset: dict, src: Skeleton) -> list[tuple[np.ndarray, str]]:
     """The standing reference poses a preset stores: explicit axes or local rotations."""
     out = []
@@ -208,7 +216,7 @@ class RigMap:
         feet are not below the legs) a preset that fits by names is used, else RigMapError."""
         names = skeleton.names
         pname, pmap = nm.choose_preset(names)
-        poses = [(skeleton.rest_rotations, "rest pose")]
+        poses = _own_poses(skeleton)
         if pname:  # a known rig whose rest pose is not standing (LaFAN1, Bandai): its stored pose
             poses += _preset_poses(nm.load_preset(pname), skeleton)
         if calibration_pose is not None:
@@ -247,7 +255,7 @@ class RigMap:
         # definition; on a rig whose bone axes are not the preset's it does not, and is left
         # out. The rig's own poses may stand along +Z (a Z-up rig): turned Y up.
         candidates = [(p, note) for p, note in _preset_poses(preset, src) if self._stands_y_up(p)]
-        candidates.append((self._y_up_pose(src.rest_rotations), "rest pose"))
+        candidates += [(self._y_up_pose(p), note) for p, note in _own_poses(src)]
         if calibration_pose is not None:
             candidates.append((self._y_up_pose(np.asarray(calibration_pose, float)), "first frame of the clip"))
         pose = next((p for p, note in candidates if self._plausible(p) and not self.notes.append(f"calibrated on the {note}")), None)
