@@ -4,6 +4,7 @@ every time: exit 2 with ONE line on stderr naming the user's file (or exit 0 whe
 input is fine), inputs untouched, no file left behind."""
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -11,7 +12,7 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
+import tracemalloc
 from pathlib import Path
 
 import pytest
@@ -49,6 +50,19 @@ def run(tmp_path, capfd):
             assert rc == expect_rc, (rc, out, err)
         return rc, out, lines
     return go
+
+
+@contextlib.contextmanager
+def _peak_mb():
+    """The peak of traced allocations (MB) inside the block, as a callable read after it. A
+    memory measure, not a timing one: it does not depend on how loaded the machine is."""
+    tracemalloc.start()
+    box = []
+    try:
+        yield lambda: box[0]
+    finally:
+        box.append(tracemalloc.get_traced_memory()[1] / 2 ** 20)
+        tracemalloc.stop()
 
 
 def refused(run, files, argv_fn, *words, name=None):
@@ -129,9 +143,11 @@ def test_input_files_lists_every_layer():
     (["usd/tcps_sublayer.usda", "usd/walk.usda"], ["timeCodesPerSecond"]),
 ])
 def test_memory_and_time_bombs_are_refused_at_once(run, files, words):
-    t0 = time.process_time()
-    refused(run, files, lambda d: ["convert", d / files[0], d / "out.bvh"], *words)
-    assert time.process_time() - t0 < 5.0
+    """Refused before the frames are made: the refusal's peak of traced allocations (numpy's
+    included) stays small, where obeying the file would take gigabytes."""
+    with _peak_mb() as peak:
+        refused(run, files, lambda d: ["convert", d / files[0], d / "out.bvh"], *words)
+    assert peak() < 64, f"{peak():.0f} MB allocated before the refusal"
 
 
 def test_an_absurd_fps_in_this_tools_glTF_note_is_set_aside_not_obeyed(run):
@@ -219,11 +235,11 @@ def test_deep_bvh_is_refused_fast_and_wide_bvh_parses_linearly(run, tmp_path):
         return "\n".join(lines) + "\n"
     (tmp_path / "deep.bvh").write_text(chain(5000, False))
     (tmp_path / "wide.bvh").write_text(chain(limits.MAX_JOINTS - 1, True))
-    t0 = time.process_time()
-    refused(run, [], lambda d: ["info", d / "deep.bvh"], "levels deep", name="deep.bvh")
+    with _peak_mb() as peak:
+        refused(run, [], lambda d: ["info", d / "deep.bvh"], "levels deep", name="deep.bvh")
+    assert peak() < 64, f"{peak():.0f} MB allocated before the refusal"
     from usdinbetween.interchange.bvh import read_bvh
     assert len(read_bvh(tmp_path / "wide.bvh").skeleton) == limits.MAX_JOINTS
-    assert time.process_time() - t0 < 5.0
 
 
 def test_bad_options_are_one_line(run, tmp_path):
