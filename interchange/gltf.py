@@ -69,6 +69,7 @@ from . import gltfprune, limits, quat
 from .clip import Clip, clips_to_write
 from .errors import InputError
 from .fileio import atomic_open, check_not_input
+from .keytimes import ALIGN_TOL as _ALIGN_TOL, infer_fps, on_grid as _on_grid
 from .kinematics import bind_pose_rotations, fk
 from .skeleton import Skeleton
 
@@ -82,9 +83,6 @@ _COMPONENTS = {5120: np.dtype("<i1"), 5121: np.dtype("<u1"), 5122: np.dtype("<i2
                5123: np.dtype("<u2"), 5125: np.dtype("<u4"), 5126: np.dtype("<f4")}
 _NORM = {5120: 127.0, 5121: 255.0, 5122: 32767.0, 5123: 65535.0}
 _NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
-_FPS_CANDIDATES = (30.0, 24.0, 25.0, 60.0, 50.0, 48.0, 120.0, 100.0, 90.0, 240.0,
-                   30000 / 1001, 60000 / 1001, 24000 / 1001, 15.0, 12.0)
-_ALIGN_TOL = 0.02   # frames: a key time within this of a frame lies on it
 _UNREADABLE_EXTENSIONS = ("EXT_meshopt_compression", "KHR_meshopt_compression")
 _UNIT_TOL = 1e-2    # |norm - 1| above this is refused; below it quaternions are normalised
 EXTRAS_KEY = "usdinbetween"
@@ -595,54 +593,6 @@ def _pick_skin(doc: _Doc, anim: dict | None) -> int:
     return int(np.argmax(hits))
 
 
-def _on_grid(x: np.ndarray) -> bool:
-    return bool(np.all(np.abs(x - np.rint(x)) < _ALIGN_TOL))
-
-
-def _nice(r: float) -> float:
-    return float(round(r)) if abs(r - round(r)) < 1e-9 else r
-
-
-def _infer_fps(times: np.ndarray) -> tuple[float, str | None]:
-    """The frame rate of an animation from its key times alone (glTF stores seconds).
-
-    1. The rate whose frames the key times fit best (in seconds; ties: a common rate before
-       a fitted one, times from 0 before times from the first key, then 30, 24, 25, 60, ...):
-       a common rate, or one within 0.5 % of a common rate. Times from 0: an exporter writes
-       frame / fps, so a first key at 0.04 s says 25 fps where the spacings alone would fit
-       30; from the first key: a clip cut out of a longer one. Blender writes 29.97 fps
-       scenes on a 30.03 fps grid (frame / (fps * fps_base)): the source's own grid is kept
-       so the output's frames land where its keys were.
-    2. The smallest key spacing as one frame, when that is at least 10 fps (a dense clip at
-       an unusual rate); otherwise 30 fps with a warning (sparse keys on no grid found)."""
-    rel = times - times[0]
-    if not np.any(rel > 0):
-        return 30.0, None          # one key time: any rate holds it
-    bases = (times, rel) if times[0] > 0 else (rel,)
-    found = []                               # (misalignment in seconds, preference, rate)
-    for bi, base in enumerate(bases):
-        for ri, r in enumerate(_FPS_CANDIDATES):
-            x = base * r
-            if _on_grid(x):
-                found.append((float(np.abs(x - np.rint(x)).max()) / r, (0, bi, ri), _nice(r)))
-            n = np.rint(x)
-            fit = float(np.dot(n, base) / np.dot(base, base))     # base has a positive time: rel does
-            if abs(fit / r - 1) < 0.005 and abs(fit - r) > 1e-6 * r and _on_grid(base * fit):
-                xf = base * fit
-                found.append((float(np.abs(xf - np.rint(xf)).max()) / fit, (1, bi, ri), float(round(fit, 6))))
-    if found:
-        best = min(e for e, _, _ in found)
-        tie = 1e-6 + 4.0 * float(np.spacing(np.float32(np.abs(times).max())))   # float32 key times' own rounding
-        return min((p, r) for e, p, r in found if e <= best + tie)[1], None
-    d = np.diff(times)
-    d = d[d > 1e-9]
-    if d.size:
-        dt = d.min()
-        if _on_grid(rel / dt) and 10.0 <= 1.0 / dt <= 1000.0:
-            return float(1.0 / dt), None
-    return 30.0, "key times are not on a regular grid of any usual frame rate; sampled at 30 fps"
-
-
 def _sample(frames_k: np.ndarray, values: np.ndarray, interp: str, nframes: int, fps: float, rotation: bool):
     """Evaluate a sampler at frames 0..nframes-1; ``frames_k`` are key times in frames."""
     K = len(frames_k)
@@ -790,7 +740,7 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
         if stored is not None:
             fps = stored
         else:
-            fps, w = _infer_fps(all_t)
+            fps, w = infer_fps(all_t)
             if w:
                 warn.append(w)
     fps = limits.check_fps(f"{path}: animation {aname!r}", fps)
