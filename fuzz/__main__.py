@@ -16,7 +16,7 @@ def main(argv=None) -> int:
     p.add_argument("--minutes", type=float, default=None, help="run for this long (round-robin over the families)")
     p.add_argument("--cases", type=int, default=None, help="cases per family (default 100 without --minutes)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--families", default="bvh,gltf,usd")
+    p.add_argument("--families", default="bvh,gltf,usd,fbx")
     p.add_argument("--timeout", type=float, default=10.0, help="per-case limit, CPU seconds")
     p.add_argument("--wall-timeout", type=float, default=600.0, help="per-case watchdog, wall-clock seconds")
     p.add_argument("--json", default=None, help="write counts, stats and the bad cases here")

@@ -13,6 +13,8 @@ import random
 import re
 import struct
 
+import numpy as np
+
 INTERESTING_NUMBERS = ["0", "-0", "1", "-1", "2", "1.5", "1e308", "-1e308", "1e-320", "1e-300", "3e38", "-3e38",
                        "1e6", "1000000", "2000000", "1e9", "1e5", "100000", "4294967296", "2147483648",
                        "-2147483649", "nan", "NaN", "inf", "-inf", "Infinity", "0.000001", "99999999999999999999",
@@ -340,6 +342,64 @@ def usda_structural(rng: random.Random, data: bytes, packed: bool = False) -> tu
 
 # --------------------------------------------------------------------- dispatch
 
+_FBX_VALUES = (0, -1, 1, 2 ** 31 - 1, -2 ** 31, 2 ** 62, 1e308, -1e308, float("nan"), float("inf"), 1e-320)
+
+
+def fbx_structural(rng: random.Random, data: bytes) -> tuple[bytes, str]:
+    """A binary FBX with one record edited and written back: a number made extreme, an array
+    cut, emptied or poisoned, a string emptied or made huge, a record dropped or doubled."""
+    from usdinbetween.interchange import fbxbinary
+    from .fbxwrite import write
+    _, root = fbxbinary.parse(data, "seed")
+    nodes, stack = [], [root]
+    while stack:
+        n = stack.pop()
+        nodes.extend((n, c) for c in n.children)
+        stack.extend(n.children)
+    parent, node = rng.choice(nodes)
+    r = rng.random()
+    if r < 0.15:
+        parent.children.remove(node)
+        return write(root), f"fbx-drop-{node.name}"
+    if r < 0.25:
+        parent.children.append(node)
+        return write(root), f"fbx-double-{node.name}"
+    if not node.props:
+        parent.children.remove(node)
+        return write(root), f"fbx-drop-{node.name}"
+    k = rng.randrange(len(node.props))
+    code, v = node.codes[k], node.props[k]
+    if code in "fdlib":
+        a = v.copy()
+        op = rng.choice(("cut", "empty", "poison", "grow"))
+        if op == "cut":
+            a = a[: rng.randrange(max(len(a), 1))]
+        elif op == "empty":
+            a = a[:0]
+        elif op == "poison" and len(a):
+            with np.errstate(over="ignore", invalid="ignore"):    # 1e308 into float32 is inf: wanted
+                a[rng.randrange(len(a))] = rng.choice(_FBX_VALUES) if code in "fd" else rng.choice((0, -1, 2 ** 31 - 1))
+        else:
+            a = a.repeat(rng.choice((2, 7)))
+        node.props[k] = a
+        what = f"fbx-array-{op}-{node.name}"
+    elif code in "SR":
+        node.props[k] = rng.choice(("", "x" * 100_000, "Hips\x00\x01Model\x00\x01")) if code == "S" else b"\0" * rng.choice((0, 9999))
+        what = f"fbx-string-{node.name}"
+    else:
+        val = rng.choice(_FBX_VALUES)
+        if code in "YCIL":
+            val = int(val) if isinstance(val, int) else rng.choice((0, -1, 2 ** 31 - 1))
+            val = max(min(val, {"Y": 2 ** 15 - 1, "C": 1, "I": 2 ** 31 - 1, "L": 2 ** 63 - 1}[code]),
+                      {"Y": -2 ** 15, "C": 0, "I": -2 ** 31, "L": -2 ** 63}[code])
+        node.props[k] = val
+        what = f"fbx-number-{node.name}"
+    try:
+        return write(root), what
+    except (UnicodeEncodeError, struct.error, OverflowError, ValueError):
+        return byte_mutate(rng, data)
+
+
 def mutate(rng: random.Random, name: str, data: bytes, text_layer: bytes | None = None):
     """Mutate one seed file ``name`` (its format from the extension); ``text_layer`` is
     the usda text of a .usdc / .usdz seed (structural mutations edit it, then the worker
@@ -348,10 +408,13 @@ def mutate(rng: random.Random, name: str, data: bytes, text_layer: bytes | None 
     r = rng.random()
     if r < 0.04:
         return data, None, "none"  # the seed itself: the good path must stay good
-    if r < 0.15 and ext not in ("usdc", "usdz", "glb"):
+    if r < 0.15 and ext not in ("usdc", "usdz", "glb", "fbx"):
         out, what = token_mutate(rng, data, 1)
         return out, None, "mild-" + what
     r = rng.random()
+    if ext == "fbx":
+        out, what = byte_mutate(rng, data) if r < 0.4 else fbx_structural(rng, data)
+        return out, None, what
     if ext in ("usdc", "usdz"):
         if r < 0.45 or text_layer is None:
             out, what = byte_mutate(rng, data)

@@ -41,9 +41,10 @@ from pathlib import Path
 BAD = ("traceback", "hang", "crash", "memory", "bad-exit", "bad-message", "raw-output", "modified-input",
        "leftover", "unreadable-output", "key-changed")
 GOOD = ("ok", "refused")
-FAMILY_OF = {"bvh": "bvh", "gltf": "gltf", "glb": "gltf", "usda": "usd", "usdc": "usd", "usdz": "usd", "usd": "usd"}
+FAMILY_OF = {"bvh": "bvh", "gltf": "gltf", "glb": "gltf", "usda": "usd", "usdc": "usd", "usdz": "usd", "usd": "usd",
+             "fbx": "fbx"}
 OUT_EXT = {"bvh": (".bvh", ".usda", ".glb"), "gltf": (".gltf", ".glb", ".usda", ".bvh"),
-           "usd": (".usda", ".usdc", ".usd", ".gltf", ".bvh")}
+           "usd": (".usda", ".usdc", ".usd", ".gltf", ".bvh"), "fbx": (".glb", ".usda", ".bvh")}
 
 
 # --------------------------------------------------------------------- worker side
@@ -365,7 +366,7 @@ def make_case(rng: random.Random, family: str, seeds: dict, seed_dir: Path, work
         argv = ["convert", inp, out]
     else:
         argv = [inp, "-o", out]
-        if family == "bvh":
+        if family in ("bvh", "fbx"):       # keyed on every frame: the keys are chosen
             argv += ["--keys", rng.choice(("8", "0,8,16,24", "0-3,12,24", "5", "30"))]
         if rng.random() < 0.2:
             argv += ["--seed", str(rng.choice((0, 1, 7)))]
@@ -376,7 +377,7 @@ def make_case(rng: random.Random, family: str, seeds: dict, seed_dir: Path, work
 
 
 def campaign(n_per_family: int | None = None, minutes: float | None = None, seed: int = 0,
-             families=("bvh", "gltf", "usd"), case_timeout: float = 10.0, mem_cap_mb: float = 3072,
+             families=("bvh", "gltf", "usd", "fbx"), case_timeout: float = 10.0, mem_cap_mb: float = 3072,
              mem_limit_mb: float = 2048, work: Path | None = None, progress=None, keep_failures: Path | None = None,
              wall_timeout: float = 600.0):
     """Run the campaign; returns (counts {family: {outcome: n}}, records of bad cases,

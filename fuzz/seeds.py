@@ -1,6 +1,6 @@
 """Seed files: small valid inputs of each format, written with the project's own writers
 (LaFAN1 and an engine-style rig with extra joints, a sublayered USD pair, a glTF with an
-external buffer), plus the repository's samples when they are there."""
+external buffer), plus the repository's samples and Blender's FBX fixture when they are there."""
 from __future__ import annotations
 
 import shutil
@@ -11,7 +11,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 
 # family -> list of seed names (files in the seed folder); multi-file seeds list the main file first
-FAMILIES = ("bvh", "gltf", "usd")
+FAMILIES = ("bvh", "gltf", "usd", "fbx")
 
 
 def _clip(T: int = 25, seed: int = 0, keys=(0, 8, 16, 24)):
@@ -86,6 +86,10 @@ def make_seeds(folder) -> dict:
     (folder / "top.usda").write_text('#usda 1.0\n(\n    subLayers = [@./base.usda@]\n)\n')
     seeds["usd"] += [["walk.usda"], ["walk.usdc"], ["rig.usdc"], ["walk.usdz"], ["top.usda", "base.usda"]]
 
+    fbx = REPO / "tests" / "fixtures" / "blender" / "walk_ue5_blender.fbx"   # Blender's FBX (the tool writes none)
+    if fbx.is_file():
+        shutil.copy(fbx, folder / "walk.fbx")
+        seeds["fbx"].append(["walk.fbx"])
     samples = REPO / "samples"
     for name, fam in (("stage.usda", "usd"), ("stage.glb", "gltf")):
         if (samples / name).is_file():

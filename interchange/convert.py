@@ -103,12 +103,13 @@ class DatasetSummary:
 
 
 def _members(src: Path):
-    """(relative path, loader) for every BVH in a folder tree or in .tar.xz archives."""
+    """(relative path, loader) for every BVH in a folder tree or in .tar.xz archives, and every
+    (binary) FBX in a folder tree (its first take)."""
     items = []
     archives = [src] if src.is_file() else sorted(q for q in src.rglob("*") if q.name.lower().endswith(
         (".tar.xz", ".tar", ".tar.gz", ".tgz")) and q.is_file())
     if src.is_dir():   # .bvh in any case (a .BVH was skipped without a word)
-        for p in sorted(q for q in src.rglob("*") if q.suffix.lower() == ".bvh" and q.is_file()):
+        for p in sorted(q for q in src.rglob("*") if q.suffix.lower() in (".bvh", ".fbx") and q.is_file()):
             items.append((str(p.relative_to(src)), ("file", str(p), None)))
     for a in archives:
         if not str(a).endswith((".tar.xz", ".tar", ".tar.gz", ".tgz")):
@@ -123,7 +124,10 @@ def _members(src: Path):
 def _convert_one(args):
     rel, (kind, where, _member), out_dir, rig, texts, keep_first = args
     try:
-        if kind == "file":
+        if kind == "file" and where.lower().endswith(".fbx"):
+            from .fbx import read_fbx
+            clip = read_fbx(where)
+        elif kind == "file":
             clip = read_bvh(where)
         else:
             clip = read_bvh(f"{where}:{rel}", text=texts)
@@ -165,7 +169,8 @@ def _jobs(items, out_dir, rig, keep_first=False):
 
 def convert_dataset(src, out_dir, rig: str | None = "lafan1", workers: int | None = None, progress: bool | None = None,
                     keep_first: bool = False) -> DatasetSummary:
-    """Convert every BVH under ``src`` (a folder, or .tar.xz archives in it) and write
+    """Convert every BVH under ``src`` (a folder, or .tar.xz archives in it) and every binary
+    FBX in the folder (its first take) and write
     ``out_dir/<same relative path>.bvh``, in parallel over the cores. A leading
     reference-pose frame and the blend out of it (:func:`leading_reference_frames`) are
     dropped unless ``keep_first``."""
@@ -179,7 +184,7 @@ def convert_dataset(src, out_dir, rig: str | None = "lafan1", workers: int | Non
                                 "convert its own output again: write it elsewhere")
     items = _members(src)
     if not items:
-        raise UsdInbetweenError(f"{src}: no .bvh files (or .tar.xz archives of them) found")
+        raise UsdInbetweenError(f"{src}: no .bvh or .fbx files (or .tar.xz archives of BVH) found")
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = DatasetSummary()
     workers = workers or os.cpu_count() or 1

@@ -24,12 +24,13 @@ from .fileio import check_not_input
 BVH_EXTENSIONS = (".bvh",)
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
 GLTF_EXTENSIONS = (".gltf", ".glb")
-READ_EXTENSIONS = BVH_EXTENSIONS + USD_EXTENSIONS + GLTF_EXTENSIONS
+FBX_EXTENSIONS = (".fbx",)          # read only
+READ_EXTENSIONS = BVH_EXTENSIONS + USD_EXTENSIONS + GLTF_EXTENSIONS + FBX_EXTENSIONS
 WRITE_EXTENSIONS = (".bvh", ".usd", ".usda", ".usdc", ".gltf", ".glb")
 
 
 def family(path) -> str | None:
-    """'bvh', 'usd' or 'gltf' from the extension, else None."""
+    """'bvh', 'usd', 'gltf' or 'fbx' from the extension, else None."""
     ext = Path(path).suffix.lower()
     if ext in BVH_EXTENSIONS:
         return "bvh"
@@ -37,12 +38,14 @@ def family(path) -> str | None:
         return "usd"
     if ext in GLTF_EXTENSIONS:
         return "gltf"
+    if ext in FBX_EXTENSIONS:
+        return "fbx"
     return None
 
 
 def sniff(head: bytes) -> str | None:
     """What the first bytes of a file look like: 'glb', 'usdc', 'usdz' (or another zip),
-    'usda', 'bvh', 'json' (glTF is JSON), or None."""
+    'usda', 'bvh', 'json' (glTF is JSON), 'fbx' (binary), 'fbx-ascii', or None."""
     h = head.lstrip(b"\xef\xbb\xbf")
     s = h.lstrip()
     if h.startswith(b"glTF"):
@@ -57,12 +60,17 @@ def sniff(head: bytes) -> str | None:
         return "bvh"
     if s.startswith(b"{"):
         return "json"
+    if h.startswith(b"Kaydara FBX Binary"):
+        return "fbx"
+    if s.startswith(b"; FBX"):
+        return "fbx-ascii"
     return None
 
 
 _DESCRIBE = {"glb": "it looks like a binary glTF (.glb)", "usdc": "it looks like a binary USD (.usdc)",
              "usdz": "it looks like a zip archive (.usdz?)", "usda": "it looks like a text USD (.usda)",
-             "bvh": "it looks like a BVH file", "json": "it looks like JSON (.gltf?)"}
+             "bvh": "it looks like a BVH file", "json": "it looks like JSON (.gltf?)",
+             "fbx": "it looks like a binary FBX file", "fbx-ascii": "it looks like an ASCII FBX file"}
 
 
 def describe_content(head: bytes) -> str:
@@ -86,7 +94,7 @@ def _head(path: Path, n: int = 64) -> bytes:
 def _check_content(path: Path, fam: str) -> None:
     head = _head(path)
     kind = sniff(head)
-    expected = {"bvh": {"bvh"}, "usd": {"usda", "usdc", "usdz"}, "gltf": {"glb", "json"}}[fam]
+    expected = {"bvh": {"bvh"}, "usd": {"usda", "usdc", "usdz"}, "gltf": {"glb", "json"}, "fbx": {"fbx", "fbx-ascii"}}[fam]
     ext = path.suffix.lower()
     if ext == ".usda":
         expected = {"usda"}
@@ -105,7 +113,7 @@ def _check_content(path: Path, fam: str) -> None:
 
 
 # DCC and engine formats this tool does not read, and how to get a clip it does read
-_DCC_EXTENSIONS = frozenset((".fbx", ".ma", ".mb", ".blend", ".max", ".c3d", ".uasset", ".anim"))
+_DCC_EXTENSIONS = frozenset((".ma", ".mb", ".blend", ".max", ".c3d", ".uasset", ".anim"))
 _EXPORT_HINT = (" (export the clip as glTF .glb or USD: Blender, Maya, Unreal and Unity have glTF or USD exporters; "
                 "MotionBuilder and mocap tools write BVH)")
 
@@ -126,7 +134,7 @@ def _readable(path) -> tuple[Path, str]:
 
 
 def read_clip(path, **opts) -> Clip:
-    """Read a clip from a .bvh, .usd/.usda/.usdc/.usdz or .gltf/.glb file."""
+    """Read a clip from a .bvh, .usd/.usda/.usdc/.usdz, .gltf/.glb or (binary) .fbx file."""
     p, fam = _readable(path)
     if fam != "usd" and opts.pop("skeleton_path", None) is not None:   # it raised a TypeError traceback (QA)
         raise InputError(f"{path}: --skeleton picks a Skeleton prim of a USD stage; a {fam} file has one skeleton "
@@ -141,6 +149,9 @@ def read_clip(path, **opts) -> Clip:
     if fam == "usd":
         from .usd import read_usd
         return _in_range(read_usd(path, **opts), path)
+    if fam == "fbx":
+        from .fbx import read_fbx
+        return _in_range(read_fbx(path, **opts), path)
     from .gltf import read_gltf
     return _in_range(read_gltf(path, **opts), path)
 
@@ -169,6 +180,9 @@ def list_animations(path) -> tuple[list[str], int | None]:
         return [p.stem], 0
     if fam == "usd":
         from .usd import animation_names
+        return animation_names(path)
+    if fam == "fbx":
+        from .fbx import animation_names
         return animation_names(path)
     from .gltf import animation_names
     return animation_names(path)
@@ -199,6 +213,8 @@ def write_clip(clip: Clip, path, template=None, **opts) -> None:
     if fam is None or ext not in WRITE_EXTENSIONS:
         hint = (" (.usdz packages are read, not written: write .usda or .usdc, which can sublayer the package, and "
                 "package it with UsdUtils.CreateNewUsdzPackage)") if ext == ".usdz" else (
+            " (FBX is read, not written: write .glb or .usd, which Unreal, Unity, Maya and Blender import)"
+            if ext in FBX_EXTENSIONS else
             " (write .glb or .usd and import that into your DCC or engine)" if ext in _DCC_EXTENSIONS else "")
         raise InputError(f"{path}: cannot write {ext or '(no extension)'!r}; expected one of "
                          f"{', '.join(WRITE_EXTENSIONS)}{hint}")

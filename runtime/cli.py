@@ -75,9 +75,10 @@ def parse_keys(spec: str, n_frames: int, where: str):
 
 def _default_out(path, suffix=".inbetween"):
     """``<stem>.inbetween.<ext>`` beside the input; a .usdz package (read-only here) gets a
-    .usda layer that sublayers it."""
+    .usda layer that sublayers it, an FBX file (read only) a .glb."""
     p = Path(path)
-    return p.with_name(p.stem + suffix + (".usda" if p.suffix.lower() == ".usdz" else p.suffix))
+    ext = {".usdz": ".usda", ".fbx": ".glb"}.get(p.suffix.lower(), p.suffix)
+    return p.with_name(p.stem + suffix + ext)
 
 
 def _to_lafan(clip, rig_map, where):
@@ -509,7 +510,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--animation", default=None, help="the animation to convert (see `usdinbetween info`)")
     c.add_argument("--fps", type=float, default=None, help="resample to this frame rate (default: the source's own)")
     c.set_defaults(func=cmd_convert)
-    d = sub.add_parser("convert-dataset", help="convert a folder tree of BVH files (or .tar.xz archives) onto LaFAN1")
+    d = sub.add_parser("convert-dataset", help="convert a folder tree of BVH or FBX files (or .tar.xz archives of BVH) onto LaFAN1")
     d.add_argument("src")
     d.add_argument("out")
     d.add_argument("--rig", default="lafan1", help="the input files' rig map: lafan1 / detected per file (default), a "

@@ -153,13 +153,15 @@ def test_bandai_round_trips(tmp_path):
 # --- dispatch and bad input ---------------------------------------------------------
 
 def test_unknown_extensions(tmp_path):
-    p = tmp_path / "x.fbx"
-    p.write_text("Kaydara")
-    with pytest.raises(InputError, match="unsupported file type '.fbx'.*.bvh, .usd.*export the clip as glTF .glb "
+    p = tmp_path / "x.ma"
+    p.write_text("//Maya ASCII 2024 scene")
+    with pytest.raises(InputError, match="unsupported file type '.ma'.*.bvh, .usd.*export the clip as glTF .glb "
                                          "or USD: Blender, Maya, Unreal and Unity"):
         read_clip(p)
-    with pytest.raises(InputError, match="cannot write '.fbx'.*write .glb or .usd and import that"):
+    with pytest.raises(InputError, match="cannot write '.ma'.*write .glb or .usd and import that"):
         write_clip(synthetic_bvh_clip(T=2), p)
+    with pytest.raises(InputError, match="cannot write '.fbx'.*FBX is read, not written: write .glb or .usd"):
+        write_clip(synthetic_bvh_clip(T=2), tmp_path / "x.fbx")
     q = tmp_path / "x.xyz"                     # no hint for a file type that is not a DCC's or an engine's
     q.write_text("?")
     with pytest.raises(InputError, match=r"'.xyz'; expected one of [.a-z, ]*$"):
@@ -176,6 +178,8 @@ def test_unknown_extensions(tmp_path):
     ("a.gltf", b"PXR-USDC\x00\x08", "binary USD"),
     ("a.bvh", b'{"asset": {}}', "JSON"),
     ("a.usdz", b"", "empty"),
+    ("a.fbx", b"glTF\x02\x00\x00\x00", "binary glTF"),
+    ("a.glb", b"Kaydara FBX Binary  \x00\x1a\x00", "binary FBX"),
 ])
 def test_content_not_what_the_extension_says(tmp_path, name, content, looks):
     p = tmp_path / name

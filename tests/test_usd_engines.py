@@ -238,7 +238,7 @@ def test_an_animation_inside_an_instance_is_refused_before_the_work(tmp_path, ca
     assert main([str(tmp_path / "wrap.usda"), "-o", str(tmp_path / "o.glb")]) == 0     # another format is fine
 
 
-BLENDER_USD = "tests/fixtures/blender/walk_ue5_blender.usda"   # scripts/make_blender_usd_fixture.py
+BLENDER_USD = "tests/fixtures/blender/walk_ue5_blender.usda"   # scripts/make_blender_fixtures.py
 
 
 def _gap_error(path, out, keys):

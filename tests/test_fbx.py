@@ -1,0 +1,242 @@
+"""Binary FBX in: the reader against the capture a file was exported from and against Blender's
+own FBX importer (pre / post rotations, rotation orders, pivots, a Z-up axis system, inches);
+the command line on an FBX clip (a .glb beside it that the Khronos validator passes, the keys
+kept); bad FBX: one line, exit 2, nothing written."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from usdinbetween.interchange import fbxbinary
+from usdinbetween.interchange.fbx import _name, read_fbx
+from usdinbetween.interchange.formats import read_clip
+from usdinbetween.interchange.kinematics import clip_fk
+from usdinbetween.runtime.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+from fuzz import fbxwrite  # noqa: E402
+
+FBX = REPO / "tests" / "fixtures" / "blender" / "walk_ue5_blender.fbx"     # scripts/make_blender_fixtures.py
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory):
+    """The walk the fixture was exported from: samples/walk_lafan1.bvh on the sample's UE5 rig."""
+    out = tmp_path_factory.mktemp("capture") / "walk_ue5.glb"
+    assert main(["convert", str(REPO / "samples" / "walk_lafan1.bvh"), str(out), "--template",
+                 str(REPO / "samples" / "stage.glb")]) == 0
+    return read_clip(str(out), animation="walk_lafan1")
+
+
+def _world(clip, names):
+    return clip_fk(clip)[1][:, [clip.skeleton.names.index(n) for n in names]]
+
+
+def test_a_blender_fbx_is_the_capture_it_was_exported_from(capture):
+    """Blender 5.0's FBX export of 61 frames of the walk: every joint where the capture has it
+    (Blender simplifies curves that are nearly linear: within 1 cm, 0.05 cm on average), Y up
+    in centimetres (hips 93 cm up), the left foot on the character's left, 30 fps, one take."""
+    clip = read_fbx(FBX)
+    assert clip.fps == 30 and clip.num_frames == 61 and clip.keys.all()
+    got, want = _world(clip, capture.skeleton.names), clip_fk(capture)[1][:61]
+    d = np.linalg.norm(got - want, axis=-1)
+    assert d.max() < 1.0 and d.mean() < 0.05, (d.max(), d.mean())
+    names = clip.skeleton.names
+    p = clip_fk(clip)[1]
+    assert 90 < p[0, names.index("pelvis"), 1] < 96
+    # the character's left (up x the way it walks, Y up): the left foot is there, on average
+    walk = p[-1, names.index("pelvis")] - p[0, names.index("pelvis")]
+    left = np.cross([0.0, 1.0, 0.0], walk / np.linalg.norm(walk))
+    assert np.mean((p[:, names.index("foot_l")] - p[:, names.index("foot_r")]) @ left) > 10
+
+
+def _edited(tmp_path, name, rotation_active):
+    """The fixture with pre / post rotations and other rotation orders on four joints, a rotation
+    pivot and offset on one, and its GlobalSettings saying Z up (front -Y) in inches."""
+    _, root = fbxbinary.parse(FBX.read_bytes(), FBX)
+    models = {_name(m.props[1]): m for m in root.find("Objects").find_all("Model")}
+    edits = {"thigh_l": ((10, -20, 30), (5, 0, -15), 4), "upperarm_r": ((0, 45, 0), (0, 0, 20), 5),
+             "spine_01": ((15, 0, 0), (0, 0, 0), 2), "calf_r": ((0, 0, 0), (12, 7, 0), 1), "hand_l": ((0, 0, 0), (0, 0, 0), 3)}
+    for n, (pre, post, order) in edits.items():
+        m = models[n]
+        fbxwrite.set_p70(m, fbxwrite.p70("PreRotation", "Vector3D", pre, "DDD"))
+        fbxwrite.set_p70(m, fbxwrite.p70("PostRotation", "Vector3D", post, "DDD"))
+        fbxwrite.set_p70(m, fbxwrite.p70("RotationOrder", "enum", [order], "I"))
+        if rotation_active:
+            fbxwrite.set_p70(m, fbxwrite.p70("RotationActive", "bool", [1], "I"))
+    fbxwrite.set_p70(models["neck_01"], fbxwrite.p70("RotationOffset", "Vector3D", (0.01, 0.02, 0.0), "DDD"))
+    fbxwrite.set_p70(models["neck_01"], fbxwrite.p70("RotationPivot", "Vector3D", (0.0, 0.03, 0.01), "DDD"))
+    gs = root.find("GlobalSettings")
+    for k, v in (("UpAxis", 2), ("UpAxisSign", 1), ("FrontAxis", 1), ("FrontAxisSign", -1), ("CoordAxis", 0),
+                 ("CoordAxisSign", 1)):
+        fbxwrite.set_p70(gs, fbxwrite.p70(k, "int", [v], "I"))
+    fbxwrite.set_p70(gs, fbxwrite.p70("UnitScaleFactor", "double", [2.54], "D"))
+    p = tmp_path / name
+    p.write_bytes(fbxwrite.write(root))
+    return p
+
+
+def test_the_reader_agrees_with_blenders_fbx_importer(tmp_path):
+    """Blender's FBX importer is the reference: the fixture, and the fixture edited (pre / post
+    rotations, ZXY / ZYX / YZX / XZY / YXZ orders, a rotation pivot and offset, Z up, inches) with
+    RotationActive set and not (where it is not, the SDK and Blender leave the pre / post rotations
+    and the order out): every joint within 0.01 cm of where Blender puts it, on every frame."""
+    from test_blender import BLENDER_PY, _WHY
+    if _WHY is not None:
+        pytest.skip(_WHY)
+    files = [FBX, _edited(tmp_path, "active.fbx", True), _edited(tmp_path, "inactive.fbx", False)]
+    out = tmp_path / "blender.json"
+    r = subprocess.run([BLENDER_PY, str(REPO / "tests" / "blender_fbx_import.py"), str(out), *map(str, files)],
+                       capture_output=True, text=True, timeout=600)
+    assert out.is_file(), r.stderr[-2000:]
+    ref = json.loads(out.read_text())
+    for f in files:
+        bl = ref[str(f)]
+        b = np.asarray(bl["frames"]) * 100.0                     # Blender: Z up, metres
+        b = np.stack([b[..., 0], b[..., 2], -b[..., 1]], axis=-1)
+        got = _world(read_fbx(f), bl["names"])
+        assert len(got) == len(b)
+        d = np.linalg.norm(got - b, axis=-1)
+        assert d.max() < 0.01, (f.name, d.max(), bl["names"][int(d.max(0).argmax())])
+    # the edits did change the motion: the two edited files are not the fixture's
+    assert np.abs(_world(read_fbx(files[1]), bl["names"]) - _world(read_fbx(files[2]), bl["names"])).max() > 5
+
+
+def test_fill_an_fbx_clip_writes_a_valid_glb_beside_it(tmp_path, capsys, capture):
+    """An FBX clip (baked on every frame, as Blender and most engines export) filled with --keys:
+    a .glb beside it (FBX is not written), which the Khronos validator passes, whose key frames
+    are the FBX's and whose gaps are closer to the capture than interpolation."""
+    src = tmp_path / "walk.fbx"
+    src.write_bytes(FBX.read_bytes())
+    assert main([str(src)]) == 0
+    assert "--keys" in capsys.readouterr().out                 # every frame a key: says how to choose
+    assert main([str(src), "--keys", "0-9,40,60"]) == 0
+    out = tmp_path / "walk.inbetween.glb"
+    assert out.is_file() and src.read_bytes() == FBX.read_bytes()
+    r = subprocess.run(["node", str(REPO / "tests" / "gltf_validate.mjs"), str(out)], capture_output=True, text=True,
+                       timeout=120)
+    if r.returncode == 2 and "not installed" in r.stderr:
+        pytest.skip("gltf-validator is not installed: npm install --prefix tests")
+    rep = json.loads(r.stdout)["issues"]
+    assert rep["numErrors"] == 0, rep["messages"][:5]
+    clip, filled = read_fbx(src), read_clip(str(out))
+    names = clip.skeleton.names
+    a, b = _world(clip, names), _world(filled, names)
+    keys = np.zeros(61, bool)
+    keys[[*range(10), 40, 60]] = True
+    assert np.abs(a[keys] - b[keys]).max() < 1e-3
+    gt = clip_fk(capture)[1][:61][:, [capture.skeleton.names.index(n) for n in names]]
+    err = np.linalg.norm(b - gt, axis=-1)[~keys].mean()
+    # interpolation: the key poses' joint positions lerped (a lower bound on what slerp would do badly)
+    t = np.arange(61, dtype=float)
+    lerp = a.copy()
+    for s, e in ((9, 40), (40, 60)):
+        w = ((t[s + 1:e] - s) / (e - s))[:, None, None]
+        lerp[s + 1:e] = (1 - w) * a[s] + w * a[e]
+    assert err < np.linalg.norm(lerp - gt, axis=-1)[~keys].mean()
+
+
+def test_info_lists_the_takes_and_a_missing_take_is_named(tmp_path, capsys):
+    assert main(["info", str(FBX)]) == 0
+    text = capsys.readouterr().out
+    assert "61 frames at 30 fps" in text and "(read, default)" in text
+    assert main(["info", str(FBX), "--animation", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert "no animation named 'nope'" in err and len(err.strip().splitlines()) == 1
+
+
+def test_convert_dataset_takes_fbx_files(tmp_path):
+    src = tmp_path / "lib"
+    src.mkdir()
+    (src / "walk.fbx").write_bytes(FBX.read_bytes())
+    assert main(["convert-dataset", str(src), str(tmp_path / "out"), "--workers", "1"]) == 0
+    got = read_clip(str(tmp_path / "out" / "walk.bvh"))
+    assert got.skeleton.names[0] == "Hips" and got.num_frames == 61
+
+
+def _refused(capsys, argv, *words):
+    assert main([str(a) for a in argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("usdinbetween: error: "), err
+    for w in words:
+        assert w in err[0], (w, err[0])
+
+
+def _with(tmp_path, name, edit):
+    _, root = fbxbinary.parse(FBX.read_bytes(), FBX)
+    edit(root)
+    p = tmp_path / name
+    p.write_bytes(fbxwrite.write(root))
+    return p
+
+
+def test_bad_fbx_is_one_line_and_writes_nothing(tmp_path, capsys):
+    raw = FBX.read_bytes()
+    (tmp_path / "cut.fbx").write_bytes(raw[:len(raw) // 2])
+    (tmp_path / "ascii.fbx").write_text("; FBX 7.4.0 project file\nFBXHeaderExtension:  {\n}\n")
+    (tmp_path / "old.fbx").write_bytes(raw[:23] + (6100).to_bytes(4, "little") + raw[27:])
+    (tmp_path / "text.fbx").write_text("hello")
+
+    def no_bones(root):
+        objects = root.find("Objects")
+        objects.children = [o for o in objects.children if o.name != "Deformer"]
+        for m in objects.find_all("Model"):
+            m.props[2] = "Null"
+
+    def uneven(root):
+        c = root.find("Objects").find_all("AnimationCurve")[5]
+        c.find("KeyValueFloat").props[0] = c.find("KeyValueFloat").props[0][:-1]
+
+    def lefty(root):
+        fbxwrite.set_p70(root.find("GlobalSettings"), fbxwrite.p70("CoordAxisSign", "int", [-1], "I"))
+
+    cases = [("cut.fbx", "corrupt FBX"), ("ascii.fbx", "ASCII FBX"), ("old.fbx", "FBX version 6.1"),
+             ("text.fbx", "not recognised"), (_with(tmp_path, "nobones.fbx", no_bones).name, "no skeleton"),
+             (_with(tmp_path, "uneven.fbx", uneven).name, "key times and"),
+             (_with(tmp_path, "lefty.fbx", lefty).name, "left-handed")]
+    before = sorted(p.name for p in tmp_path.iterdir())
+    for name, word in cases:
+        _refused(capsys, [tmp_path / name, "--keys", "0,30", "-o", tmp_path / "o.glb"], name, word)
+    _refused(capsys, [FBX, "--keys", "0,30", "-o", tmp_path / "o.fbx"], "FBX is read, not written")
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_a_deflated_array_is_inflated_no_further_than_its_length(tmp_path, capsys):
+    """An array whose zlib stream inflates past its stated length (a decompression bomb: 50 MB
+    for 4 values) is refused after inflating no more than those 4 values."""
+    import struct
+    bomb = zlib.compress(b"\0" * 50_000_000)
+    prop = b"d" + struct.pack("<III", 4, 1, len(bomb)) + bomb
+    name = b"KeyValueFloat"
+    rec_len = 13 + len(name) + len(prop)
+    body = struct.pack("<IIIB", 27 + rec_len, 1, len(prop), len(name)) + name + prop
+    p = tmp_path / "bomb.fbx"
+    p.write_bytes(fbxbinary.MAGIC + b"\x1a\x00" + struct.pack("<I", 7400) + body + b"\0" * 13)
+    _refused(capsys, ["info", p], "bomb.fbx", "corrupt FBX")
+
+
+def test_bones_written_as_plain_nodes_are_found_by_their_skin_clusters(tmp_path):
+    """Some exporters write bones as Null models; the skin clusters that bind them name them.
+    The fixture with its LimbNodes made Null and its BindPose left out reads as the fixture,
+    the bind pose then from the clusters' TransformLink matrices; with neither LimbNodes nor
+    clusters it is refused (test above)."""
+    _, root = fbxbinary.parse(FBX.read_bytes(), FBX)
+    objects = root.find("Objects")
+    objects.children.remove(next(o for o in objects.find_all("Pose") if o.props[2] == "BindPose"))
+    for m in objects.find_all("Model"):
+        if m.props[2] == "LimbNode":
+            m.props[2] = "Null"
+    p = tmp_path / "nulls.fbx"
+    p.write_bytes(fbxwrite.write(root))
+    a, b = read_fbx(FBX), read_fbx(p)
+    assert a.skeleton.names == b.skeleton.names
+    assert np.abs(clip_fk(a)[1] - clip_fk(b)[1]).max() < 1e-9
+    assert a.skeleton.bind_rotations is not None
+    assert np.abs(a.skeleton.bind_rotations - b.skeleton.bind_rotations).max() < 1e-9
