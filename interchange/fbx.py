@@ -361,10 +361,31 @@ def read_fbx(path, animation=None) -> Clip:
     static = [_Static(sc.props[i]) for i in order]
     J = len(order)
 
-    # the nodes above the root, the axis system and the unit, folded into one frame
+    # the take's base layer and its curve nodes
+    stack, aname = _pick_stack(sc, animation)
+    layers = [lid for lid, _ in sc.linked(stack, "AnimationLayer")] if stack is not None else []
+    if len(layers) > 1:
+        warn.append(f"take {aname!r} has {len(layers)} animation layers; the base layer is read")
+    curve_nodes = {cn for cn, _ in sc.linked(layers[0], "AnimationCurveNode")} if layers else set()
+
+    # the nodes above the root, the axis system and the unit, folded into one frame; a node
+    # there whose curves hold one value (Blender bakes the armature object so) stands at it
     above = np.eye(4)
+    moved_above = False
     for a in reversed(sc.ancestors(order[0])):
-        above = above @ _Static(sc.props[a]).matrix()
+        st = _Static(sc.props[a])
+        for cn, prop in [(c, p) for c, p in sc.children.get(a, []) if c in curve_nodes]:
+            attr = {"Lcl Translation": "t", "Lcl Rotation": "r", "Lcl Scaling": "s"}.get(str(prop))
+            for c, ch in sc.linked(cn, "AnimationCurve") if attr else []:
+                kv = sc.objects[c].find("KeyValueFloat")
+                v = np.asarray(kv.props[0] if kv is not None and kv.props else [], dtype=np.float64)
+                axis = {"d|X": 0, "d|Y": 1, "d|Z": 2}.get(str(ch))
+                if axis is None or not v.size or not np.isfinite(v).all():
+                    continue
+                if np.ptp(v) > 1e-6 * max(1.0, float(np.abs(v).max())):
+                    moved_above = True
+                getattr(st, attr)[axis] = v[0]
+        above = above @ st.matrix()
     unit = _num(sc.settings, "UnitScaleFactor", 1.0)
     if not unit > 0:
         raise InputError(f"{where}: UnitScaleFactor {unit:g} is not positive")
@@ -380,26 +401,18 @@ def read_fbx(path, animation=None) -> Clip:
     ft = quat.rotate(axis_q, ft) * unit
     scale = fs * unit                                  # file units under the root -> cm
 
-    # animation: the take's base layer, its curve nodes on the joints
-    stack, aname = _pick_stack(sc, animation)
-    layers = [lid for lid, _ in sc.linked(stack, "AnimationLayer")] if stack is not None else []
-    if len(layers) > 1:
-        warn.append(f"take {aname!r} has {len(layers)} animation layers; the base layer is read")
+    if moved_above:
+        warn.append("a node above the skeleton is animated (root motion on a parent node); only its first frame "
+                    "is used: bake that motion onto the root joint to have it in-betweened")
+
+    # the joints' curve nodes
     chans: dict[tuple[int, str], dict[str, int]] = {}
     joint_of = {m: k for k, m in enumerate(order)}
-    moved_above = False
-    curve_nodes = {cn for cn, _ in sc.linked(layers[0], "AnimationCurveNode")} if layers else set()
     for parent, kids in sc.children.items():
         for child, prop in kids:
-            if child in curve_nodes and prop in ("Lcl Translation", "Lcl Rotation", "Lcl Scaling"):
-                if parent in joint_of:
-                    curves = {str(p): c for c, p in sc.linked(child, "AnimationCurve")}
-                    chans[(joint_of[parent], str(prop))] = {"node": child, **curves}
-                elif parent in sc.ancestors(order[0]):
-                    moved_above = True
-    if moved_above:
-        warn.append("a node above the skeleton is animated (root motion on a parent node); only its rest transform "
-                    "is used: bake that motion onto the root joint to have it in-betweened")
+            if child in curve_nodes and parent in joint_of and prop in ("Lcl Translation", "Lcl Rotation", "Lcl Scaling"):
+                curves = {str(p): c for c, p in sc.linked(child, "AnimationCurve")}
+                chans[(joint_of[parent], str(prop))] = {"node": child, **curves}
 
     times = [np.asarray(sc.objects[c].find("KeyTime").props[0], dtype=np.int64)
              for ch in chans.values() for k, c in ch.items() if k != "node" and sc.objects[c].find("KeyTime") is not None

@@ -116,6 +116,10 @@ def every_frame_hint(path) -> str:
     ext = Path(str(path)).suffix.lower()
     if ext == ".bvh":
         return "a BVH has a pose on every frame: choose the keys with --keys FRAMES or --keys STRIDE"
+    if ext == ".fbx":
+        return ("the exporter baked the animation on every frame, as Blender's FBX export always does and Maya's, "
+                "MotionBuilder's and Unreal's with 'Bake Animation': export the keys only, or choose them here with "
+                "--keys FRAMES (0-9,40,70) or --keys STRIDE")
     return ("the exporter sampled the animation on every frame, as Blender's USD export always does and its glTF "
             "export unless 'Always Sample Animations' is off: export the keys only, or choose them here with "
             "--keys FRAMES (0-9,40,70) or --keys STRIDE")

@@ -240,3 +240,41 @@ def test_bones_written_as_plain_nodes_are_found_by_their_skin_clusters(tmp_path)
     assert np.abs(clip_fk(a)[1] - clip_fk(b)[1]).max() < 1e-9
     assert a.skeleton.bind_rotations is not None
     assert np.abs(a.skeleton.bind_rotations - b.skeleton.bind_rotations).max() < 1e-9
+
+
+def _animate(root, model_name, prop, values, base=800_000_000):
+    """Give ``model_name`` an ``AnimationCurveNode`` on ``prop`` with one curve per axis (``values``
+    (3, K) over K keys one frame apart), on the file's base layer, wired as FBX wires them."""
+    objects, conns = root.find("Objects"), root.find("Connections")
+    model = next(m for m in objects.find_all("Model") if _name(m.props[1]) == model_name)
+    layer = objects.find("AnimationLayer").props[0]
+    cn = base
+    objects.children.append(fbxbinary.Node("AnimationCurveNode", [cn, "\x00\x01AnimCurveNode", ""], codes="LSS"))
+    conns.children += [fbxbinary.Node("C", ["OO", cn, layer], codes="SLL"),
+                       fbxbinary.Node("C", ["OP", cn, model.props[0], prop], codes="SLLS")]
+    for k, axis in enumerate("XYZ"):
+        v = np.asarray(values[k], dtype=np.float32)
+        times = np.arange(len(v), dtype=np.int64) * (46_186_158_000 // 30)
+        objects.children.append(fbxbinary.Node("AnimationCurve", [cn + 1 + k, "\x00\x01AnimCurve", ""], [
+            fbxbinary.Node("KeyTime", [times], codes="l"), fbxbinary.Node("KeyValueFloat", [v], codes="f")], codes="LSS"))
+        conns.children.append(fbxbinary.Node("C", ["OP", cn + 1 + k, cn, f"d|{axis}"], codes="SLLS"))
+
+
+def test_a_node_above_the_skeleton_with_curves(tmp_path, recwarn):
+    """Blender bakes the armature object too: curves that hold one value (its rest) change
+    nothing and say nothing; curves that move it (root motion on a parent node) are reported,
+    the node standing where it is on the first frame."""
+    _, root = fbxbinary.parse(FBX.read_bytes(), FBX)
+    _animate(root, "Character", "Lcl Rotation", [[-90.0] * 61, [0.0] * 61, [0.0] * 61])
+    held = tmp_path / "held.fbx"
+    held.write_bytes(fbxwrite.write(root))
+    _, root = fbxbinary.parse(FBX.read_bytes(), FBX)
+    _animate(root, "Character", "Lcl Translation", [np.linspace(0, 3, 61), [0.0] * 61, [0.0] * 61])
+    moved = tmp_path / "moved.fbx"
+    moved.write_bytes(fbxwrite.write(root))
+    ref = clip_fk(read_fbx(FBX))[1]
+    recwarn.clear()
+    assert np.abs(clip_fk(read_fbx(held))[1] - ref).max() < 1e-3          # float32 curve values
+    assert not [w for w in recwarn if "above the skeleton" in str(w.message)]
+    assert np.abs(clip_fk(read_fbx(moved))[1] - ref).max() < 1e-3     # its first frame: where it is at rest
+    assert [w for w in recwarn if "above the skeleton is animated" in str(w.message)]
