@@ -191,10 +191,17 @@ def list_animations(path) -> tuple[list[str], int | None]:
 def split_animation(spec: str) -> tuple[str, str | None]:
     """``FILE:NAME`` -> (FILE, NAME) when FILE has a clip file's extension; else (spec, None).
     A drive letter (``C:\\x.glb``) is not taken for a name."""
-    head, sep, tail = str(spec).rpartition(":")
-    if sep and tail and Path(head).suffix.lower() in READ_EXTENSIONS and Path(tail).suffix.lower() not in READ_EXTENSIONS:
-        return head, tail
-    return str(spec), None
+    import re
+    spec = str(spec)
+    # the first clip extension followed by ':' ends the file: a take name may hold ':' itself
+    # (Maya's 'Character1:Take 001'; the last ':' split it inside the name)
+    exts = "|".join(re.escape(e[1:]) for e in sorted(READ_EXTENSIONS, key=len, reverse=True))
+    m = re.search(rf"\.(?:{exts}):", spec, flags=re.IGNORECASE)
+    if m and m.end() < len(spec):
+        head, tail = spec[:m.end() - 1], spec[m.end():]
+        if Path(tail).suffix.lower() not in READ_EXTENSIONS:
+            return head, tail
+    return spec, None
 
 
 def check_variations(path, k: int) -> None:

@@ -73,6 +73,13 @@ def parse_keys(spec: str, n_frames: int, where: str):
     return keys
 
 
+def _file_safe(name: str) -> str:
+    """A take or animation name as part of a file name on any system ('Armature|Walk' ->
+    'Armature_Walk': Windows refuses | : * ? " < > in names)."""
+    import re
+    return re.sub(r'[<>:"/\\|?*\x00-\x1f]+', "_", str(name)).strip(" .") or "clip"
+
+
 def _default_out(path, suffix=".inbetween"):
     """``<stem>.inbetween.<ext>`` beside the input; a .usdz package (read-only here) gets a
     .usda layer that sublayers it, an FBX file (read only) a .glb."""
@@ -203,7 +210,7 @@ def cmd_transition(a) -> int:
     sb, B = _read_spec(a.clip_b)
     pa, pb = Path(sa), Path(sb)
     out_path = Path(a.output) if a.output else _default_out(
-        pa.with_name(f"{pa.stem}_to_{pb.stem if pb != pa else B.name}{pa.suffix}"), suffix="")
+        pa.with_name(f"{pa.stem}_to_{pb.stem if pb != pa else _file_safe(B.name)}{pa.suffix}"), suffix="")
     check_not_input(out_path, pa, pb)
     if A.skeleton.names != B.skeleton.names:
         raise InputError(f"{pb}: its skeleton differs from {pa}'s; both clips must be on the same rig")

@@ -309,3 +309,23 @@ def test_a_read_only_output_is_not_replaced(tmp_path, capsys, monkeypatch):
     assert out.read_text() == "locked\n" and sorted(p.name for p in tmp_path.iterdir()) == ["out.bvh"]
     out.chmod(0o644)
     assert run(WALK, "--keys", "0-9,40,70", "-o", out) == 0 and out.read_text().startswith("HIERARCHY")
+
+
+def test_a_transition_between_two_takes_of_one_file_gets_a_name_any_system_takes(tmp_path):
+    """Takes named as DCCs name them ('Armature|Walk' from Blender, 'mixamo.com', 'Take 001:Run')
+    give the default output name with the characters Windows refuses (| : * ? " < >) replaced."""
+    import json
+    import struct
+    src = tmp_path / "moves.glb"
+    assert main(["convert", "samples/walk_lafan1.bvh", str(src), "--template", "samples/stage.glb"]) == 0
+    raw = src.read_bytes()
+    n = struct.unpack_from("<I", raw, 12)[0]
+    doc = json.loads(raw[20:20 + n])
+    doc["animations"][1]["name"] = 'Armature|Run:"2"'
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    rest = raw[20 + n:]
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js + rest
+    src.write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body)
+    assert main(["transition", f"{src}:walk", f'{src}:Armature|Run:"2"', "--frames", "10"]) == 0
+    assert (tmp_path / "moves_to_Armature_Run_2_.glb").is_file()
