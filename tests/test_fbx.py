@@ -83,15 +83,27 @@ def _edited(tmp_path, name, rotation_active):
     return p
 
 
-def test_the_reader_agrees_with_blenders_fbx_importer(tmp_path):
-    """Blender's FBX importer is the reference: the fixture, and the fixture edited (pre / post
+def test_the_reader_agrees_with_blenders_fbx_importer(tmp_path, capture):
+    """Blender's FBX importer is the reference: the fixture; the fixture edited (pre / post
     rotations, ZXY / ZYX / YZX / XZY / YXZ orders, a rotation pivot and offset, Z up, inches) with
     RotationActive set and not (where it is not, the SDK and Blender leave the pre / post rotations
-    and the order out): every joint within 0.01 cm of where Blender puts it, on every frame."""
+    and the order out); and the capture exported by Blender with other export options (Z up, X
+    forward, bones along X, leaf bones, all scale applied): every joint within 0.01 cm of where
+    Blender puts it, on every frame (and the exports, undone, where the capture has it)."""
     from test_blender import BLENDER_PY, _WHY
     if _WHY is not None:
         pytest.skip(_WHY)
-    files = [FBX, _edited(tmp_path, "active.fbx", True), _edited(tmp_path, "inactive.fbx", False)]
+    glb = tmp_path / "capture.glb"
+    assert main(["convert", str(REPO / "samples" / "walk_lafan1.bvh"), str(glb), "--template",
+                 str(REPO / "samples" / "stage.glb")]) == 0
+    r = subprocess.run([BLENDER_PY, str(REPO / "tests" / "blender_fbx_export.py"), str(glb), "walk_lafan1",
+                        str(tmp_path)], capture_output=True, text=True, timeout=600)
+    exports = sorted(p for p in tmp_path.glob("*.fbx"))
+    assert len(exports) == 5, r.stderr[-2000:]
+    for f in exports:      # Blender's axis and unit conversions undone: the capture (to its curve simplification)
+        d = np.linalg.norm(_world(read_fbx(f), capture.skeleton.names) - clip_fk(capture)[1][:61], axis=-1)
+        assert d.mean() < 0.05 and d.max() < 1.0, (f.name, d.mean(), d.max())
+    files = [FBX, _edited(tmp_path, "active.fbx", True), _edited(tmp_path, "inactive.fbx", False), *exports]
     out = tmp_path / "blender.json"
     r = subprocess.run([BLENDER_PY, str(REPO / "tests" / "blender_fbx_import.py"), str(out), *map(str, files)],
                        capture_output=True, text=True, timeout=600)
@@ -101,12 +113,14 @@ def test_the_reader_agrees_with_blenders_fbx_importer(tmp_path):
         bl = ref[str(f)]
         b = np.asarray(bl["frames"]) * 100.0                     # Blender: Z up, metres
         b = np.stack([b[..., 0], b[..., 2], -b[..., 1]], axis=-1)
-        got = _world(read_fbx(f), bl["names"])
+        got = _world(read_fbx(f), [n for n in bl["names"] if not n.endswith("_end")])   # Blender's leaf bones
+        b = b[:, [k for k, n in enumerate(bl["names"]) if not n.endswith("_end")]]
         assert len(got) == len(b)
         d = np.linalg.norm(got - b, axis=-1)
         assert d.max() < 0.01, (f.name, d.max(), bl["names"][int(d.max(0).argmax())])
     # the edits did change the motion: the two edited files are not the fixture's
-    assert np.abs(_world(read_fbx(files[1]), bl["names"]) - _world(read_fbx(files[2]), bl["names"])).max() > 5
+    names = read_fbx(FBX).skeleton.names
+    assert np.abs(_world(read_fbx(files[1]), names) - _world(read_fbx(files[2]), names)).max() > 5
 
 
 def test_fill_an_fbx_clip_writes_a_valid_glb_beside_it(tmp_path, capsys, capture):
