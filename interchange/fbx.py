@@ -493,8 +493,15 @@ def read_fbx(path, animation=None) -> Clip:
     skeleton = Skeleton(names=names, parents=parents, offsets=offsets, rest_rotations=rest_rot, units="centimeters",
                         up_axis="Y", name=_name(sc.objects[order[0]].props[1]) if len(sc.objects[order[0]].props) > 1 else
                         Path(path).stem, bind_rotations=bind_rot)
-    meta = dict(format="fbx", path=str(Path(path).resolve()), animation_name=aname, warnings=warn)
+    meta = dict(format="fbx", path=str(Path(path).resolve()), animation_name=aname, warnings=warn, unit_cm=unit,
+                up_axis=_up_name(sc.settings))
     return Clip(skeleton, rot, pos, fps=fps, keys=keys, name=aname or Path(path).stem, source=str(path), meta=meta)
+
+
+def _up_name(settings: dict) -> str:
+    """'Y', 'Z', '-Z', ...: the file's up axis as its GlobalSettings say."""
+    up = int(_num(settings, "UpAxis", 1))
+    return ("-" if _num(settings, "UpAxisSign", 1) < 0 else "") + ("XYZ"[up] if 0 <= up <= 2 else "Y")
 
 
 def _file_fps(settings: dict) -> float | None:

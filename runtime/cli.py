@@ -381,6 +381,11 @@ def _file_space(clip) -> str:
         return f"{unit}, {m.get('upAxis') or 'Y'} up"
     if m.get("format") == "gltf":
         return "metres, Y up"
+    if m.get("format") == "fbx" and m.get("unit_cm"):
+        cm = float(m["unit_cm"])
+        unit = {100.0: "metres", 1.0: "centimetres", 0.1: "millimetres", 2.54: "inches"}.get(
+            round(cm, 6), f"{cm:g} cm per unit")
+        return f"{unit}, {m.get('up_axis') or 'Y'} up"
     return f"{clip.skeleton.units.replace('meters', 'metres')}, {clip.skeleton.up_axis} up"
 
 

@@ -160,7 +160,9 @@ def test_fill_an_fbx_clip_writes_a_valid_glb_beside_it(tmp_path, capsys, capture
 def test_info_lists_the_takes_and_a_missing_take_is_named(tmp_path, capsys):
     assert main(["info", str(FBX)]) == 0
     text = capsys.readouterr().out
-    assert "61 frames at 30 fps" in text and "(read, default)" in text
+    assert "61 frames at 30 fps, 26 joints (centimetres, Y up)" in text and "(read, default)" in text
+    assert main(["info", str(_edited(tmp_path, "e.fbx", True))]) == 0
+    assert "(inches, Z up)" in capsys.readouterr().out         # the file's own space, not the clip's
     assert main(["info", str(FBX), "--animation", "nope"]) == 2
     err = capsys.readouterr().err
     assert "no animation named 'nope'" in err and len(err.strip().splitlines()) == 1
