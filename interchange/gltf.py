@@ -951,7 +951,7 @@ def _standalone(clip: Clip) -> tuple[dict, _Blob, list[int]]:
     J = len(skel)
     g: dict = {"asset": {"version": "2.0", "generator": "usdinbetween"}, "scene": 0}
     blob = _Blob(g)
-    rest_q = quat.normalize(skel.rest_rotations)
+    rest_q = quat.normalize(skel.standing_rotations())
     rest_t = skel.offsets / 100.0
     nodes = []
     for j in range(J):

@@ -72,6 +72,12 @@ class Skeleton:
     def same_topology(self, other: "Skeleton") -> bool:
         return self.names == other.names and np.array_equal(self.parents, other.parents)
 
+    def standing_rotations(self) -> np.ndarray:
+        """The rest rotations a file written from this skeleton gets: the bind pose where the
+        source had one apart from its rest pose (Blender's USD and FBX exports write a frame of
+        the animation as the rest; the bind pose is the rig's own), else the rest pose."""
+        return self.rest_rotations if self.bind_rotations is None else self.bind_rotations
+
     def copy(self, **changes) -> "Skeleton":
         d = dict(names=list(self.names), parents=self.parents.copy(), offsets=self.offsets.copy(),
                  rest_rotations=self.rest_rotations.copy(), units=self.units, up_axis=self.up_axis,

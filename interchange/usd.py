@@ -959,7 +959,7 @@ def write_usd(clip: Clip, path, template=None, variations=None, animation_name: 
                 skel.CreateJointsAttr(tokens)
                 if hasattr(skel, "CreateJointNamesAttr"):
                     skel.CreateJointNamesAttr(list(clip.skeleton.names))
-                rest = _compose(clip.skeleton.offsets, quat.normalize(clip.skeleton.rest_rotations))
+                rest = _compose(clip.skeleton.offsets, quat.normalize(clip.skeleton.standing_rotations()))
                 rest_arr = Vt.Matrix4dArray.FromNumpy(np.ascontiguousarray(rest))
                 skel.CreateRestTransformsAttr(rest_arr)
                 skel.CreateBindTransformsAttr(UsdSkel.ConcatJointTransforms(UsdSkel.Topology(tokens), rest_arr))

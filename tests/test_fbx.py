@@ -125,8 +125,9 @@ def test_the_reader_agrees_with_blenders_fbx_importer(tmp_path, capture):
 
 def test_fill_an_fbx_clip_writes_a_valid_glb_beside_it(tmp_path, capsys, capture):
     """An FBX clip (baked on every frame, as Blender and most engines export) filled with --keys:
-    a .glb beside it (FBX is not written), which the Khronos validator passes, whose key frames
-    are the FBX's and whose gaps are closer to the capture than interpolation."""
+    a .glb beside it (FBX is not written), which the Khronos validator passes, whose rest pose is
+    the rig's bind pose, whose key frames are the FBX's and whose gaps are closer to the capture
+    than interpolation."""
     src = tmp_path / "walk.fbx"
     src.write_bytes(FBX.read_bytes())
     assert main([str(src)]) == 0
@@ -142,6 +143,13 @@ def test_fill_an_fbx_clip_writes_a_valid_glb_beside_it(tmp_path, capsys, capture
     assert rep["numErrors"] == 0, rep["messages"][:5]
     clip, filled = read_fbx(src), read_clip(str(out))
     names = clip.skeleton.names
+    # the .glb's rest pose is the rig's bind pose, not the frame Blender wrote as the nodes' rest
+    from usdinbetween.interchange import quat
+    assert np.degrees(quat.angle(clip.skeleton.rest_rotations, clip.skeleton.bind_rotations)).max() > 20
+    assert np.degrees(quat.angle(filled.skeleton.rest_rotations, clip.skeleton.bind_rotations)).max() < 0.01
+    usd = tmp_path / "walk.usda"
+    assert main([str(src), "--keys", "0-9,40,60", "-o", str(usd)]) == 0       # and as USD restTransforms
+    assert np.degrees(quat.angle(read_clip(str(usd)).skeleton.rest_rotations, clip.skeleton.bind_rotations)).max() < 0.01
     a, b = _world(clip, names), _world(filled, names)
     keys = np.zeros(61, bool)
     keys[[*range(10), 40, 60]] = True

@@ -289,6 +289,14 @@ def test_a_blender_usd_export_is_calibrated_on_its_bind_pose(tmp_path, capsys):
     capsys.readouterr()
     assert main(["info", BLENDER_USD]) == 0
     assert "calibrated on the bind pose" in capsys.readouterr().out
+    # written as a file of its own (glTF), the rig's rest pose is the bind pose, not the animated one
+    from usdinbetween.interchange import quat
+    from usdinbetween.interchange.formats import read_clip
+    glb = tmp_path / "blender.glb"
+    assert main([BLENDER_USD, "--keys", "0-9,30,60", "-o", str(glb)]) == 0
+    src, got = read_clip(BLENDER_USD), read_clip(str(glb))
+    assert np.degrees(quat.angle(got.skeleton.rest_rotations, src.skeleton.bind_rotations)).max() < 0.01
+    assert np.degrees(quat.angle(got.skeleton.rest_rotations, src.skeleton.rest_rotations)).max() > 5
 
 
 def Gf_quat(m):
