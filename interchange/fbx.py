@@ -216,16 +216,19 @@ class _Static:
         self.soff = _vec(props, "ScalingOffset")
         self.sp = _vec(props, "ScalingPivot")
 
+    def rotation(self, r: np.ndarray) -> np.ndarray:
+        """``Rpre R Rpost^-1`` for Lcl Euler angles ``r`` (..., 3)."""
+        return quat.mul(quat.mul(self.pre, euler_to_quat(r, self.order)), quat.inv(self.post))
+
     def local(self, t: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(translation, rotation) of ``T Roff Rp Rpre R Rpost^-1 Rp^-1 Soff`` for Lcl values
         ``t``, ``r`` (..., 3): the transform without scale."""
-        q = quat.mul(quat.mul(self.pre, euler_to_quat(r, self.order)), quat.inv(self.post))
+        q = self.rotation(r)
         return t + self.roff + self.rp + quat.rotate(q, self.soff - self.rp), q
 
     def matrix(self) -> np.ndarray:
         """The static local matrix, scale included (4, 4), column vectors."""
-        q = quat.mul(quat.mul(self.pre, euler_to_quat(self.r, self.order)), quat.inv(self.post))
-        r = quat.to_matrix(q)
+        r = quat.to_matrix(self.rotation(self.r))
         m = np.eye(4)
         m[:3, :3] = r * self.s[None, :]
         m[:3, 3] = self.t + self.roff + self.rp + r @ (self.soff + self.sp - self.rp - self.s * self.sp)
