@@ -62,3 +62,48 @@ def set_p70(node: Node, rec: Node) -> None:
         props = Node("Properties70", [], codes="")
         node.children.append(props)
     props.children = [c for c in props.children if not (c.props and c.props[0] == rec.props[0])] + [rec]
+
+
+def _ascii_value(code: str, v) -> str:
+    if code in "SR":
+        s = v if isinstance(v, str) else v.decode("latin-1")
+        if "\x00\x01" in s:                                  # binary 'Name\0\1Class' -> ASCII 'Class::Name'
+            name, cls = s.split("\x00\x01", 1)
+            s = f"{cls}::{name}"
+        return '"' + s.replace('"', "&quot;") + '"'
+    if code in "FD":
+        return repr(float(v))
+    if code == "C":
+        return "T" if v else "F"
+    return str(int(v))
+
+
+def write_ascii(root: Node, version: int = 7400, wrap: int = 12) -> str:
+    """The node tree as ASCII FBX text (arrays over several lines, ``wrap`` values a line, as
+    the SDK writes long ones)."""
+    out = [f"; FBX {version // 1000}.{version % 1000 // 100}.0 project file", "; written by the usdinbetween tests", ""]
+
+    def emit(n: Node, depth: int):
+        tab = "\t" * depth
+        scalars = [_ascii_value(c, v) for c, v in zip(n.codes, n.props) if c not in "fdlib"]
+        arrays = [(c, v) for c, v in zip(n.codes, n.props) if c in "fdlib"]
+        head = f"{tab}{n.name}: " + ", ".join(scalars)
+        if arrays:
+            c, v = arrays[0]
+            vals = [repr(float(x)) if c in "fd" else str(int(x)) for x in np.asarray(v).ravel()]
+            rows = [",".join(vals[k:k + wrap]) for k in range(0, len(vals), wrap)] or [""]
+            out.append(f"{head}*{len(vals)} {{")
+            out.append(f"{tab}\ta: " + (",\n" + tab + "\t").join(rows))
+            out.append(f"{tab}}}")
+            return
+        if n.children or not n.props:
+            out.append(head.rstrip() + " {")
+            for c in n.children:
+                emit(c, depth + 1)
+            out.append(f"{tab}}}")
+        else:
+            out.append(head)
+
+    for c in root.children:
+        emit(c, 0)
+    return "\n".join(out) + "\n"

@@ -408,10 +408,13 @@ def mutate(rng: random.Random, name: str, data: bytes, text_layer: bytes | None 
     r = rng.random()
     if r < 0.04:
         return data, None, "none"  # the seed itself: the good path must stay good
-    if r < 0.15 and ext not in ("usdc", "usdz", "glb", "fbx"):
+    if r < 0.15 and ext not in ("usdc", "usdz", "glb") and not data.startswith(b"Kaydara"):
         out, what = token_mutate(rng, data, 1)
         return out, None, "mild-" + what
     r = rng.random()
+    if ext == "fbx" and data.startswith(b"; FBX"):          # ASCII FBX: a text format
+        out, what = byte_mutate(rng, data) if r < 0.3 else token_mutate(rng, data)
+        return out, None, what
     if ext == "fbx":
         out, what = byte_mutate(rng, data) if r < 0.4 else fbx_structural(rng, data)
         return out, None, what

@@ -89,7 +89,10 @@ def make_seeds(folder) -> dict:
     fbx = REPO / "tests" / "fixtures" / "blender" / "walk_ue5_blender.fbx"   # Blender's FBX (the tool writes none)
     if fbx.is_file():
         shutil.copy(fbx, folder / "walk.fbx")
-        seeds["fbx"].append(["walk.fbx"])
+        from usdinbetween.interchange import fbxbinary
+        from .fbxwrite import write_ascii
+        (folder / "ascii.fbx").write_text(write_ascii(fbxbinary.parse(fbx.read_bytes(), fbx)[1]))
+        seeds["fbx"] += [["walk.fbx"], ["ascii.fbx"]]
     samples = REPO / "samples"
     for name, fam in (("stage.usda", "usd"), ("stage.glb", "gltf")):
         if (samples / name).is_file():

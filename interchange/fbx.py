@@ -1,4 +1,4 @@
-"""Binary FBX skeletal animation in (read only): the clips game pipelines trade.
+"""FBX skeletal animation in (binary or ASCII FBX 7, read only): the clips game pipelines trade.
 
 The skeleton is the file's ``LimbNode`` models (with any model between two of them, and,
 for several skeleton roots, the node they share); the models above it and the file's axis
@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import limits, quat
+from . import fbxascii, limits, quat
 from .clip import Clip
 from .errors import InputError
-from .fbxbinary import Node, parse
+from .fbxbinary import MAX_VERSION, MIN_VERSION, Node, parse
 from .keytimes import ALIGN_TOL, infer_fps
 from .kinematics import bind_pose_rotations
 from .skeleton import Skeleton
@@ -76,6 +76,25 @@ def _num(props: dict, key: str, default):
     except (TypeError, ValueError):
         return default
     return x if np.isfinite(x) else default
+
+
+def _array(parent: Node | None, name: str, dtype, where) -> np.ndarray:
+    """The values of ``parent``'s array record ``name`` (1-D, ``dtype``; empty when it is not
+    there); InputError where the record holds something else (a string, a non-finite number
+    where integers are meant)."""
+    c = parent.find(name) if parent is not None else None
+    if c is None or not c.props:
+        return np.zeros(0, dtype=dtype)
+    v = c.props[0]
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        v = np.array([v])
+    what = _name(parent.props[1]) if len(parent.props) > 1 and isinstance(parent.props[1], str) else parent.name
+    if not isinstance(v, np.ndarray) or v.dtype.kind not in "iuf":
+        raise InputError(f"{where}: the {name} of {parent.name} {what!r} is not an array of numbers")
+    if np.dtype(dtype).kind in "iu" and v.dtype.kind == "f":
+        if not np.isfinite(v).all() or (np.abs(v) > 2.0 ** 62).any():
+            raise InputError(f"{where}: the {name} of {parent.name} {what!r} holds a number that is not an integer")
+    return v.astype(dtype).reshape(-1)
 
 
 def euler_to_quat(deg: np.ndarray, order: str) -> np.ndarray:
@@ -252,23 +271,21 @@ def _axis_rotation(settings: dict, where: str) -> np.ndarray:
 def _curve(sc: _Scene, cid: int, fps: float, t0: int, T: int) -> tuple[np.ndarray, np.ndarray]:
     """A curve's values at frames 0..T-1 and its key frames (rounded, in range)."""
     c = sc.objects[cid]
-    kt = c.find("KeyTime")
-    kv = c.find("KeyValueFloat")
-    times = np.asarray(kt.props[0] if kt is not None and kt.props else [], dtype=np.int64)
-    vals = np.asarray(kv.props[0] if kv is not None and kv.props else [], dtype=np.float64)
+    times = _array(c, "KeyTime", np.int64, sc.where)
+    vals = _array(c, "KeyValueFloat", np.float64, sc.where)
     if len(times) != len(vals):
         raise InputError(f"{sc.where}: animation curve {cid} has {len(times)} key times and {len(vals)} values")
     if not len(times):
-        d = c.find("Default")
-        v = float(d.props[0]) if d is not None and d.props else 0.0
+        d = _array(c, "Default", np.float64, sc.where)
+        v = float(d[0]) if d.size and np.isfinite(d[0]) else 0.0
         return np.full(T, v), np.zeros(0, dtype=np.int64)
     if not np.isfinite(vals).all():
         raise InputError(f"{sc.where}: animation curve {cid} has a non-finite key value")
     if (np.diff(times) <= 0).any():
         raise InputError(f"{sc.where}: animation curve {cid} has key times out of order")
-    kf = (times - t0) / KTIME_PER_SECOND * fps
-    flags = _expand(c, "KeyAttrFlags", len(times), _LINEAR)
-    slopes = _expand_data(c, len(times))
+    kf = (times.astype(np.float64) - float(t0)) / KTIME_PER_SECOND * fps
+    flags = _expand(sc, c, "KeyAttrFlags", len(times), _LINEAR)
+    slopes = _expand_data(sc, c, len(times))
     f = np.arange(T, dtype=np.float64)
     out = np.interp(f, kf, vals)
     seg = np.clip(np.searchsorted(kf, f, side="right") - 1, 0, len(kf) - 1)
@@ -292,24 +309,21 @@ def _curve(sc: _Scene, cid: int, fps: float, t0: int, T: int) -> tuple[np.ndarra
     return out, key_frames
 
 
-def _expand(c: Node, name: str, n: int, default: int) -> np.ndarray:
-    """A per-key attribute array from FBX's shared runs (KeyAttrRefCount)."""
-    a, rc = c.find(name), c.find("KeyAttrRefCount")
-    if a is None or rc is None or not a.props or not rc.props:
-        return np.full(n, default)
-    vals, counts = np.asarray(a.props[0]), np.asarray(rc.props[0], dtype=np.int64)
-    if len(vals) != len(counts) or (counts < 0).any() or counts.sum() != n:
+def _expand(sc: _Scene, c: Node, name: str, n: int, default: int) -> np.ndarray:
+    """A per-key attribute array from FBX's shared runs (KeyAttrRefCount); ``default`` for
+    every key where they do not add up."""
+    vals, counts = _array(c, name, np.int64, sc.where), _array(c, "KeyAttrRefCount", np.int64, sc.where)
+    if not vals.size or len(vals) != len(counts) or (counts < 0).any() or counts.sum() != n:
         return np.full(n, default)
     return np.repeat(vals, counts)
 
 
-def _expand_data(c: Node, n: int) -> np.ndarray | None:
+def _expand_data(sc: _Scene, c: Node, n: int) -> np.ndarray | None:
     """(n, 2) right slope and next key's left slope (value per second) per key, or None."""
-    a, rc = c.find("KeyAttrDataFloat"), c.find("KeyAttrRefCount")
-    if a is None or rc is None or not a.props or not rc.props:
-        return None
-    data, counts = np.asarray(a.props[0], dtype=np.float64), np.asarray(rc.props[0], dtype=np.int64)
-    if len(data) != 4 * len(counts) or (counts < 0).any() or counts.sum() != n or not np.isfinite(data).all():
+    data = _array(c, "KeyAttrDataFloat", np.float64, sc.where)
+    counts = _array(c, "KeyAttrRefCount", np.int64, sc.where)
+    if not data.size or len(data) != 4 * len(counts) or (counts < 0).any() or counts.sum() != n \
+            or not np.isfinite(data).all():
         return None
     return np.repeat(data.reshape(-1, 4)[:, :2], counts, axis=0)
 
@@ -325,6 +339,16 @@ def _load(path) -> _Scene:
     except OSError as e:
         raise InputError(f"{path}: cannot read ({e.strerror})") from None
     limits.check_buffer_size(where, len(raw), "the file")
+    if fbxascii.is_ascii_fbx(raw[:64]):
+        try:
+            text = raw.decode("utf-8-sig")
+        except UnicodeDecodeError:
+            text = raw.decode("latin-1")
+        version, root = fbxascii.parse(text, where)
+        if not MIN_VERSION <= version <= MAX_VERSION:
+            raise InputError(f"{where}: ASCII FBX version {version / 1000:.1f}; versions {MIN_VERSION / 1000:.1f} to "
+                             f"{MAX_VERSION / 1000:.1f} are read (export FBX 2011 or newer)")
+        return _Scene(root, where)
     return _Scene(parse(raw, where)[1], where)
 
 
@@ -380,8 +404,7 @@ def read_fbx(path, animation=None) -> Clip:
         for cn, prop in [(c, p) for c, p in sc.children.get(a, []) if c in curve_nodes]:
             attr = {"Lcl Translation": "t", "Lcl Rotation": "r", "Lcl Scaling": "s"}.get(str(prop))
             for c, ch in sc.linked(cn, "AnimationCurve") if attr else []:
-                kv = sc.objects[c].find("KeyValueFloat")
-                v = np.asarray(kv.props[0] if kv is not None and kv.props else [], dtype=np.float64)
+                v = _array(sc.objects[c], "KeyValueFloat", np.float64, where)
                 axis = {"d|X": 0, "d|Y": 1, "d|Z": 2}.get(str(ch))
                 if axis is None or not v.size or not np.isfinite(v).all():
                     continue
@@ -417,15 +440,16 @@ def read_fbx(path, animation=None) -> Clip:
                 curves = {str(p): c for c, p in sc.linked(child, "AnimationCurve")}
                 chans[(joint_of[parent], str(prop))] = {"node": child, **curves}
 
-    times = [np.asarray(sc.objects[c].find("KeyTime").props[0], dtype=np.int64)
-             for ch in chans.values() for k, c in ch.items() if k != "node" and sc.objects[c].find("KeyTime") is not None
-             and sc.objects[c].find("KeyTime").props]
+    times = [_array(sc.objects[c], "KeyTime", np.int64, where) for ch in chans.values() for k, c in ch.items()
+             if k != "node"]
     times = [t for t in times if t.size]
     all_t = np.unique(np.concatenate(times)) if times else np.zeros(1, dtype=np.int64)
+    # the take's start where it is at or before the first key (frames before the first key held)
     start = _num(sc.props.get(stack, {}), "LocalStart", None) if stack is not None else None
-    t0 = int(min(all_t[0], start)) if start is not None else int(all_t[0])
+    lead = (float(all_t[0]) - start) / KTIME_PER_SECOND if start is not None else 0.0
+    t0 = int(start) if 0.0 < lead <= limits.MAX_FRAMES / limits.MIN_FPS else int(all_t[0])
     fps = _file_fps(sc.settings)
-    sec = (all_t - t0) / KTIME_PER_SECOND
+    sec = (all_t.astype(np.float64) - float(t0)) / KTIME_PER_SECOND
     if fps is None or not np.all(np.abs(sec * fps - np.rint(sec * fps)) < ALIGN_TOL):
         stated = fps
         fps, w = infer_fps(sec)
@@ -529,10 +553,11 @@ def _bind_pose(sc: _Scene, order, parents, rest_t, rest_q) -> np.ndarray | None:
         for node, matrix in pairs:
             if node is None or matrix is None or not node.props or not matrix.props:
                 continue
-            k = index.get(node.props[0])
-            m = np.asarray(matrix.props[0], dtype=np.float64)
-            if k is None or m.shape != (16,) or not np.isfinite(m).all():
+            k = index.get(node.props[0]) if isinstance(node.props[0], int) else None
+            m = matrix.props[0]
+            if k is None or not isinstance(m, np.ndarray) or m.shape != (16,) or not np.isfinite(m).all():
                 continue
+            m = m.astype(np.float64)
             world[k], known[k] = m.reshape(4, 4).T, True      # stored column-major (translation last)
         if known.sum() > 1:
             return bind_pose_rotations(world, parents, rest_t, rest_q, known, root_from_bind=False)

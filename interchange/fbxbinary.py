@@ -19,7 +19,6 @@ from . import limits
 from .errors import InputError
 
 MAGIC = b"Kaydara FBX Binary  \x00"
-ASCII_MAGIC = b"; FBX"
 MIN_VERSION, MAX_VERSION = 7100, 7700
 MAX_NESTING = 64
 
@@ -48,9 +47,6 @@ def is_binary_fbx(head: bytes) -> bool:
 
 def parse(raw: bytes, where) -> tuple[int, Node]:
     """(version, root node whose children are the file's top-level records)."""
-    if raw.lstrip(b"\xef\xbb\xbf").startswith(ASCII_MAGIC):
-        raise InputError(f"{where}: an ASCII FBX file; only binary FBX is read (export binary FBX, the default of "
-                         "Maya, MotionBuilder, Blender and Unreal, or glTF / USD)")
     if not raw.startswith(MAGIC) or len(raw) < 27:
         raise InputError(f"{where}: not a binary FBX file (no 'Kaydara FBX Binary' header)")
     version = struct.unpack_from("<I", raw, 23)[0]

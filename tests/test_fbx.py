@@ -221,7 +221,17 @@ def test_bad_fbx_is_one_line_and_writes_nothing(tmp_path, capsys):
     def lefty(root):
         fbxwrite.set_p70(root.find("GlobalSettings"), fbxwrite.p70("CoordAxisSign", "int", [-1], "I"))
 
-    cases = [("cut.fbx", "corrupt FBX"), ("ascii.fbx", "ASCII FBX"), ("old.fbx", "FBX version 6.1"),
+    (tmp_path / "ascii6.fbx").write_text("; FBX 6.1.0 project file\nFBXHeaderExtension:  {\n}\n")
+    (tmp_path / "unclosed.fbx").write_text(ASCII_CHAIN.rsplit("}", 2)[0])
+    (tmp_path / "count.fbx").write_text(ASCII_CHAIN.replace("KeyTime: *2", "KeyTime: *3"))
+    (tmp_path / "junk.fbx").write_text(ASCII_CHAIN.replace("Shading: Y", "Shading: Y @@"))
+    # found by the fuzzer: a string where an array belongs
+    (tmp_path / "scalar.fbx").write_text(ASCII_CHAIN.replace("KeyAttrRefCount: *1 {\n\t\t\ta: 2\n\t\t}",
+                                                             'KeyAttrRefCount: "2"'))
+    cases = [("cut.fbx", "corrupt FBX"), ("ascii.fbx", "no Objects"), ("ascii6.fbx", "ASCII FBX version 6.1"),
+             ("unclosed.fbx", "is not closed"), ("count.fbx", "says 3 values and holds 2"),
+             ("junk.fbx", "not ASCII FBX syntax"), ("scalar.fbx", "not an array of numbers"),
+             ("old.fbx", "FBX version 6.1"),
              ("text.fbx", "not recognised"), (_with(tmp_path, "nobones.fbx", no_bones).name, "no skeleton"),
              (_with(tmp_path, "uneven.fbx", uneven).name, "key times and"),
              (_with(tmp_path, "lefty.fbx", lefty).name, "left-handed")]
@@ -302,3 +312,123 @@ def test_a_node_above_the_skeleton_with_curves(tmp_path, recwarn):
     assert not [w for w in recwarn if "above the skeleton" in str(w.message)]
     assert np.abs(clip_fk(read_fbx(moved))[1] - ref).max() < 1e-3     # its first frame: where it is at rest
     assert [w for w in recwarn if "above the skeleton is animated" in str(w.message)]
+
+
+# A hand-written ASCII FBX: a three-joint chain (hips 100 cm up, spine 10 cm above, head 20 cm
+# above that), its spine keyed about Z from 0 to 90 deg over frames 0-10 at 30 fps, with the
+# syntax's comments, a bare word, class-prefixed names and an array over two lines.
+ASCII_CHAIN = """; FBX 7.4.0 project file
+; ----------------------------------------------------
+FBXHeaderExtension:  {
+	FBXHeaderVersion: 1003
+	FBXVersion: 7400
+}
+GlobalSettings:  {
+	Version: 1000
+	Properties70:  {
+		P: "UpAxis", "int", "Integer", "",1
+		P: "UnitScaleFactor", "double", "Number", "",1
+		P: "TimeMode", "enum", "", "",6
+	}
+}
+Objects:  {
+	Model: 10, "Model::Hips", "LimbNode" {
+		Version: 232
+		Properties70:  {
+			P: "Lcl Translation", "Lcl Translation", "", "A",0,100,0
+		}
+		Shading: Y
+	}
+	Model: 11, "Model::Spine", "LimbNode" {
+		Properties70:  {
+			P: "Lcl Translation", "Lcl Translation", "", "A",0,10,0
+		}
+	}
+	Model: 12, "Model::Head", "LimbNode" {
+		Properties70:  {
+			P: "Lcl Translation", "Lcl Translation", "", "A",0,20,0
+		}
+	}
+	AnimationStack: 20, "AnimStack::Take 001", "" {
+	}
+	AnimationLayer: 21, "AnimLayer::BaseLayer", "" {
+	}
+	AnimationCurveNode: 30, "AnimCurveNode::R", "" {
+		Properties70:  {
+			P: "d|X", "Number", "", "A",0
+			P: "d|Y", "Number", "", "A",0
+			P: "d|Z", "Number", "", "A",0
+		}
+	}
+	AnimationCurve: 31, "AnimCurve::", "" {
+		Default: 0
+		KeyVer: 4009
+		KeyTime: *2 {
+			a: 0,
+15395386000
+		}
+		KeyValueFloat: *2 {
+			a: 0,90
+		}
+		KeyAttrFlags: *1 {
+			a: 24836
+		}
+		KeyAttrDataFloat: *4 {
+			a: 0,0,218434821,0
+		}
+		KeyAttrRefCount: *1 {
+			a: 2
+		}
+	}
+}
+Connections:  {
+	;Model::Hips, Model::RootNode
+	C: "OO",10,0
+	C: "OO",11,10
+	C: "OO",12,11
+	C: "OO",21,20
+	C: "OO",30,21
+	;AnimCurveNode::R, Model::Spine
+	C: "OP",30,11, "Lcl Rotation"
+	C: "OP",31,30, "d|Z"
+}
+"""
+
+
+def test_an_ascii_fbx_by_hand(tmp_path):
+    """The chain's head by hand: at frame 0 straight up (0, 130, 0); at frame 5 the spine is
+    turned 45 deg about +Z (linear keys), the head 20 cm along (-sin 45, cos 45) above the spine
+    at (0, 110, 0); at frame 10, 90 deg: (-20, 110, 0). Keys on frames 0 and 10, 30 fps, one take."""
+    p = tmp_path / "chain.fbx"
+    p.write_text(ASCII_CHAIN)
+    clip = read_fbx(p)
+    assert clip.skeleton.names == ["Hips", "Spine", "Head"] and clip.fps == 30 and clip.num_frames == 11
+    assert np.flatnonzero(clip.keys).tolist() == [0, 10] and clip.name == "Take 001"
+    head = clip_fk(clip)[1][:, 2]
+    s = np.sqrt(0.5)
+    assert np.allclose(head[[0, 5, 10]], [[0, 130, 0], [-20 * s, 110 + 20 * s, 0], [-20, 110, 0]], atol=1e-4)
+
+
+def test_an_absurd_take_start_is_set_aside(tmp_path):
+    """Found by the fuzzer: a take whose LocalStart is 1e30 ticks before its first key (a
+    negative clip length in int64) reads from its first key."""
+    p = tmp_path / "start.fbx"
+    p.write_text(ASCII_CHAIN.replace('"AnimStack::Take 001", "" {\n',
+                                     '"AnimStack::Take 001", "" {\n\t\tProperties70:  {\n\t\t\tP: "LocalStart", '
+                                     '"KTime", "Time", "",-1e30\n\t\t}\n'))
+    assert "LocalStart" in p.read_text()
+    clip = read_fbx(p)
+    assert clip.num_frames == 11 and np.flatnonzero(clip.keys).tolist() == [0, 10]
+
+
+def test_an_ascii_fbx_is_read_as_its_binary_twin(tmp_path):
+    """The fixture written as ASCII FBX (arrays wrapped over lines, names as 'Model::root')
+    reads as the binary file does, joint for joint."""
+    _, root = fbxbinary.parse(FBX.read_bytes(), FBX)
+    p = tmp_path / "walk_ascii.fbx"
+    p.write_text(fbxwrite.write_ascii(root))
+    assert p.read_text().startswith("; FBX 7.4.0 project file") and '"Model::pelvis"' in p.read_text()
+    a, b = read_fbx(FBX), read_fbx(p)
+    assert a.skeleton.names == b.skeleton.names and a.fps == b.fps and (a.keys == b.keys).all()
+    assert np.abs(clip_fk(a)[1] - clip_fk(b)[1]).max() < 1e-9
+    assert np.abs(a.skeleton.bind_rotations - b.skeleton.bind_rotations).max() < 1e-9
