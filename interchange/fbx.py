@@ -93,7 +93,7 @@ def _array(parent: Node | None, name: str, dtype, where) -> np.ndarray:
         raise InputError(f"{where}: the {name} of {parent.name} {what!r} is not an array of numbers")
     if np.dtype(dtype).kind in "iu" and v.dtype.kind == "f":
         if not np.isfinite(v).all() or (np.abs(v) > 2.0 ** 62).any():
-            raise InputError(f"{where}: the {name} of {parent.name} {what!r} holds a number that is not an integer")
+            raise InputError(f"{where}: the {name} of {parent.name} {what!r} holds a number that is not a 64-bit integer")
     return v.astype(dtype).reshape(-1)
 
 

@@ -99,9 +99,14 @@ def parse(text: str, where) -> tuple[int, Node]:
                 if len(vals) != count:
                     fail(i - 1, f"array {tok!r} says {count} values and holds {len(vals)}")
                 ints = all(_INT.match(v) for v in vals)
-                node.props.append(np.array([int(v) for v in vals], dtype=np.int64) if ints else
-                                  np.array([float(v) for v in vals], dtype=np.float64))
-                codes.append("l" if ints else "d")
+                arr = None
+                if ints:
+                    try:
+                        arr = np.array([int(v) for v in vals], dtype=np.int64)
+                    except OverflowError:        # past int64: read as floats (and refused where ids are meant)
+                        arr = None
+                node.props.append(arr if arr is not None else np.array([float(v) for v in vals], dtype=np.float64))
+                codes.append("l" if arr is not None else "d")
                 continue
             if k2 != "comma":
                 v, c = _value(k2, t2)

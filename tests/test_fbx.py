@@ -228,7 +228,8 @@ def test_bad_fbx_is_one_line_and_writes_nothing(tmp_path, capsys):
     # found by the fuzzer: a string where an array belongs
     (tmp_path / "scalar.fbx").write_text(ASCII_CHAIN.replace("KeyAttrRefCount: *1 {\n\t\t\ta: 2\n\t\t}",
                                                              'KeyAttrRefCount: "2"'))
-    cases = [("cut.fbx", "corrupt FBX"), ("ascii.fbx", "no Objects"), ("ascii6.fbx", "ASCII FBX version 6.1"),
+    (tmp_path / "bigtime.fbx").write_text(ASCII_CHAIN.replace("a: 0,\n15395386000", "a: 0,\n99999999999999999999"))
+    cases = [("bigtime.fbx", "not a 64-bit integer"), ("cut.fbx", "corrupt FBX"), ("ascii.fbx", "no Objects"), ("ascii6.fbx", "ASCII FBX version 6.1"),
              ("unclosed.fbx", "is not closed"), ("count.fbx", "says 3 values and holds 2"),
              ("junk.fbx", "not ASCII FBX syntax"), ("scalar.fbx", "not an array of numbers"),
              ("old.fbx", "FBX version 6.1"),
