@@ -64,30 +64,33 @@ def bind_pose_rotations(world: np.ndarray, parents, rest_t: np.ndarray, rest_q: 
                         root_from_bind: bool = True, tol: float = 0.02) -> np.ndarray | None:
     """Local rotations (J, 4) of the bind pose a file gives as joint world matrices (J, 4, 4),
     column vectors: USD ``bindTransforms`` (transposed), the inverses of glTF's inverse bind
-    matrices. A joint not ``known`` (a node between skin joints) stands at its rest transform
-    under its parent; the root keeps its rest rotation unless ``root_from_bind``.
+    matrices. A joint not ``known`` (a node between skin joints), or whose matrix puts it off
+    its bone's rest length by more than ``tol`` (bones are rigid: an exporter's identity
+    matrix for an unweighted bone), stands at its rest transform under its parent (its rest
+    offset is rigid, so its place is right and its children's lengths are checked as
+    before); the root keeps its rest rotation unless ``root_from_bind``; the joints right
+    under the root are not checked (the hips of a rig with a root bone move).
 
-    None where the matrices are not a pose of this skeleton (bones are rigid: more than a tenth
-    of them a bind length off their rest length by over ``tol``, as identity matrices give), a
-    joint's matrix is singular or mirrored, or the pose is the rest pose (every joint within
-    1 deg)."""
+    None where the matrices are not a pose of this skeleton (more than a tenth of its bones off
+    their length), a joint's matrix is singular or mirrored, or the pose is the rest pose
+    (every joint within 1 deg)."""
     world = np.asarray(world, dtype=np.float64)
     J = len(parents)
     known = np.ones(J, bool) if known is None else np.asarray(known, bool)
     if world.shape != (J, 4, 4) or not np.isfinite(world[known]).all():
         return None
-    W, have = world.copy(), known.copy()
-    for j in range(J):
-        p = parents[j]
-        if not have[j] and p >= 0 and have[p]:
-            m = np.eye(4)
-            m[:3, :3], m[:3, 3] = quat.to_matrix(rest_q[j]), rest_t[j]
-            W[j], have[j] = W[p] @ m, True
+    W, have = world.copy(), np.zeros(J, bool)
     out = np.array(rest_q, dtype=np.float64, copy=True)
     bones, off = 0, 0
-    for j in range(J):
+    for j in range(J):                       # parents first
         p = parents[j]
-        if p < 0 and not root_from_bind or not have[j] or (p >= 0 and not have[p]):
+        rest = np.eye(4)
+        rest[:3, :3], rest[:3, 3] = quat.to_matrix(rest_q[j]), rest_t[j]
+        if p >= 0 and not have[p]:           # under a joint with no bind: nothing to say
+            continue
+        if not known[j]:
+            if p >= 0:
+                W[j], have[j] = W[p] @ rest, True
             continue
         try:
             local = W[j] if p < 0 else np.linalg.solve(W[p], W[j])
@@ -96,11 +99,18 @@ def bind_pose_rotations(world: np.ndarray, parents, rest_t: np.ndarray, rest_q: 
         s = np.linalg.norm(local[:3, :3], axis=0)
         if (s < 1e-9).any() or np.linalg.det(local[:3, :3]) <= 0:
             return None
-        out[j] = quat.from_matrix(local[:3, :3] / s)
         rest_len = float(np.linalg.norm(rest_t[j]))
-        if p >= 0 and rest_len > 1e-6:
+        # a joint right under the root carries the motion in engine rigs (UE's root -> pelvis):
+        # its offset is where the hips were when the file was written, not a bone
+        if p >= 0 and parents[p] >= 0 and rest_len > 1e-6:
             bones += 1
-            off += abs(np.linalg.norm(local[:3, 3]) - rest_len) > tol * rest_len
+            if abs(np.linalg.norm(local[:3, 3]) - rest_len) > tol * rest_len:
+                off += 1
+                W[j], have[j] = W[p] @ rest, True
+                continue
+        have[j] = True
+        if p >= 0 or root_from_bind:
+            out[j] = quat.from_matrix(local[:3, :3] / s)
     if bones and off > 0.1 * bones:
         return None
     if (quat.angle(out, rest_q) < np.radians(1.0)).all():

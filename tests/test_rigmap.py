@@ -233,3 +233,27 @@ def test_bind_pose_rotations_by_hand():
     # a joint with no matrix (a node between skin joints) stands at rest under its parent
     known = np.array([True, True, False])
     assert np.allclose(bind_pose_rotations(w, parents, rest_t, rest_q, known), got, atol=1e-12)
+
+
+def test_one_bone_with_a_junk_bind_matrix_does_not_spoil_the_others():
+    """A twelve-bone chain along +X bound with every joint turned 10 deg about +Z more than its
+    parent, except that joint 5's matrix is the identity (an exporter's matrix for an unweighted
+    bone): joint 5 keeps its rest rotation, the others get their 10 deg (joint 6: 20 deg, as it
+    is 10 deg past joint 4's frame in which joint 5 stands at rest)."""
+    from usdinbetween.interchange.kinematics import bind_pose_rotations
+    J = 12
+    parents = np.arange(J) - 1
+    rest_t = np.tile([10.0, 0, 0], (J, 1))
+    rest_t[0] = 0
+    rest_q = np.tile([1.0, 0, 0, 0], (J, 1))
+    step = quat.from_angle_axis(np.radians(10.0), np.array([0.0, 0, 1]))
+    local = np.tile(step, (J, 1))
+    g, p = (lambda r, t: __import__("usdinbetween.interchange.kinematics", fromlist=["fk"]).fk(r, t, parents))(local, rest_t)
+    world = np.tile(np.eye(4), (J, 1, 1))
+    world[:, :3, :3], world[:, :3, 3] = quat.to_matrix(g), p
+    world[5] = np.eye(4)
+    got = bind_pose_rotations(world, parents, rest_t, rest_q)
+    assert got is not None
+    deg = np.degrees(quat.angle(got, rest_q))
+    assert np.allclose(deg[[1, 2, 3, 4, 7, 8, 9, 10, 11]], 10, atol=1e-6), deg
+    assert deg[5] < 1e-6 and abs(deg[6] - 20) < 1e-6, deg
