@@ -375,124 +375,21 @@ def _pick_stack(sc: _Scene, animation) -> tuple[int | None, str]:
 
 
 def read_fbx(path, animation=None) -> Clip:
-    """A Clip (cm, Y up) from a binary FBX file's skeleton and one take."""
+    """A Clip (cm, Y up) from an FBX file's skeleton and one take."""
     sc = _load(path)
-    where = sc.where
     order, parents, warn = _skeleton_nodes(sc)
-    names = [_name(sc.objects[i].props[1]) if len(sc.objects[i].props) > 1 else f"joint{i}" for i in order]
-    seen: dict[str, int] = {}
-    for k, n in enumerate(names):        # two joints of one name (two namespaces merged): kept apart
-        if n in seen:
-            names[k] = f"{n}_{k}"
-        seen[n] = k
+    names = _joint_names(sc, order)
     static = [_Static(sc.props[i]) for i in order]
     J = len(order)
-
-    # the take's base layer and its curve nodes
     stack, aname = _pick_stack(sc, animation)
     layers = [lid for lid, _ in sc.linked(stack, "AnimationLayer")] if stack is not None else []
     if len(layers) > 1:
         warn.append(f"take {aname!r} has {len(layers)} animation layers; the base layer is read")
     curve_nodes = {cn for cn, _ in sc.linked(layers[0], "AnimationCurveNode")} if layers else set()
-
-    # the nodes above the root, the axis system and the unit, folded into one frame; a node
-    # there whose curves hold one value (Blender bakes the armature object so) stands at it
-    above = np.eye(4)
-    moved_above = False
-    for a in reversed(sc.ancestors(order[0])):
-        st = _Static(sc.props[a])
-        for cn, prop in [(c, p) for c, p in sc.children.get(a, []) if c in curve_nodes]:
-            attr = {"Lcl Translation": "t", "Lcl Rotation": "r", "Lcl Scaling": "s"}.get(str(prop))
-            for c, ch in sc.linked(cn, "AnimationCurve") if attr else []:
-                v = _array(sc.objects[c], "KeyValueFloat", np.float64, where)
-                axis = {"d|X": 0, "d|Y": 1, "d|Z": 2}.get(str(ch))
-                if axis is None or not v.size or not np.isfinite(v).all():
-                    continue
-                if np.ptp(v) > 1e-6 * max(1.0, float(np.abs(v).max())):
-                    moved_above = True
-                getattr(st, attr)[axis] = v[0]
-        above = above @ st.matrix()
-    unit = _num(sc.settings, "UnitScaleFactor", 1.0)
-    if not unit > 0:
-        raise InputError(f"{where}: UnitScaleFactor {unit:g} is not positive")
-    cols = above[:3, :3]
-    s = np.linalg.norm(cols, axis=0)
-    fq, fs, ft = quat.identity(), 1.0, above[:3, 3].copy()
-    if np.allclose(s, s.mean(), rtol=1e-4) and s.mean() > 0 and np.linalg.det(cols) > 0:
-        fq, fs = quat.from_matrix(cols / s), float(s.mean())
-    else:
-        warn.append("the nodes above the skeleton have non-uniform or mirroring scale; their rotation and scale are ignored")
-    axis_q = _axis_rotation(sc.settings, where)
-    fq = quat.mul(axis_q, fq)
-    ft = quat.rotate(axis_q, ft) * unit
-    scale = fs * unit                                  # file units under the root -> cm
-
-    if moved_above:
-        warn.append("a node above the skeleton is animated (root motion on a parent node); only its first frame "
-                    "is used: bake that motion onto the root joint to have it in-betweened")
-
-    # the joints' curve nodes
-    chans: dict[tuple[int, str], dict[str, int]] = {}
-    joint_of = {m: k for k, m in enumerate(order)}
-    for parent, kids in sc.children.items():
-        for child, prop in kids:
-            if child in curve_nodes and parent in joint_of and prop in ("Lcl Translation", "Lcl Rotation", "Lcl Scaling"):
-                curves = {str(p): c for c, p in sc.linked(child, "AnimationCurve")}
-                chans[(joint_of[parent], str(prop))] = {"node": child, **curves}
-
-    times = [_array(sc.objects[c], "KeyTime", np.int64, where) for ch in chans.values() for k, c in ch.items()
-             if k != "node"]
-    times = [t for t in times if t.size]
-    all_t = np.unique(np.concatenate(times)) if times else np.zeros(1, dtype=np.int64)
-    # the take's start where it is at or before the first key (frames before the first key held)
-    start = _num(sc.props.get(stack, {}), "LocalStart", None) if stack is not None else None
-    lead = (float(all_t[0]) - start) / KTIME_PER_SECOND if start is not None else 0.0
-    t0 = int(start) if 0.0 < lead <= limits.MAX_FRAMES / limits.MIN_FPS else int(all_t[0])
-    fps = _file_fps(sc.settings)
-    sec = (all_t.astype(np.float64) - float(t0)) / KTIME_PER_SECOND
-    if fps is None or not np.all(np.abs(sec * fps - np.rint(sec * fps)) < ALIGN_TOL):
-        stated = fps
-        fps, w = infer_fps(sec)
-        if stated is not None and times:
-            warn.append(f"its key times are not on the frame grid of its TimeMode ({stated:g} fps): read at {fps:g} fps")
-        if w and times:
-            warn.append(w)
-    fps = limits.check_fps(f"{where}: frame rate", fps)
-    T = limits.check_frames(where, int(np.rint(sec[-1] * fps)) + 1, J, fps)
-
-    lcl_t = np.repeat(np.stack([st.t for st in static])[None], T, axis=0)
-    lcl_r = np.repeat(np.stack([st.r for st in static])[None], T, axis=0)
-    keys = np.zeros(T, dtype=bool)
-    scaled = []
-    for (j, prop), ch in chans.items():
-        node_props = sc.props.get(ch["node"], {})
-        for axis, letter in enumerate("XYZ"):
-            cid = ch.get(f"d|{letter}")
-            if cid is None:
-                if f"d|{letter}" in node_props:
-                    v = _num(node_props, f"d|{letter}", None)
-                    if v is not None and prop != "Lcl Scaling":
-                        (lcl_t if prop == "Lcl Translation" else lcl_r)[:, j, axis] = v
-                continue
-            vals, kf = _curve(sc, cid, fps, t0, T)
-            keys[kf] = True
-            if prop == "Lcl Translation":
-                lcl_t[:, j, axis] = vals
-            elif prop == "Lcl Rotation":
-                lcl_r[:, j, axis] = vals
-            elif not np.allclose(vals, 1.0, atol=1e-4):
-                scaled.append(names[j])
-    if scaled:
-        warn.append(f"joint {scaled[0]!r} has animated scale; scale is ignored")
-    if not np.allclose(np.stack([st.s for st in static]), 1.0, atol=1e-4):
-        warn.append("joints carry scale; scale is ignored")
-    if not keys.any():          # no animation: the rest pose, one authored frame
-        keys[0] = True
-    off = sec * fps
-    between = int((np.abs(off - np.rint(off)) >= ALIGN_TOL).sum())
-    if between:
-        warn.append(f"{between} key time(s) between frames at {fps:g} fps; sampled, not kept as keys (bake or "
-                    "snap the keys to frames)")
+    fq, ft, scale, unit = _root_frame(sc, order, curve_nodes, warn)
+    chans = _joint_channels(sc, order, curve_nodes)
+    t0, fps, T = _frame_grid(sc, stack, chans, J, warn)
+    lcl_t, lcl_r, keys = _sample(sc, chans, static, names, t0, fps, T, warn)
 
     pos = np.empty((T, J, 3))
     rot = np.empty((T, J, 4))
@@ -518,11 +415,133 @@ def read_fbx(path, animation=None) -> Clip:
     for w in warn:
         warnings.warn(f"{path}: {w}", stacklevel=2)
     skeleton = Skeleton(names=names, parents=parents, offsets=offsets, rest_rotations=rest_rot, units="centimeters",
-                        up_axis="Y", name=_name(sc.objects[order[0]].props[1]) if len(sc.objects[order[0]].props) > 1 else
-                        Path(path).stem, bind_rotations=bind_rot)
+                        up_axis="Y", name=names[0] or Path(path).stem, bind_rotations=bind_rot)
     meta = dict(format="fbx", path=str(Path(path).resolve()), animation_name=aname, warnings=warn, unit_cm=unit,
                 up_axis=_up_name(sc.settings))
     return Clip(skeleton, rot, pos, fps=fps, keys=keys, name=aname or Path(path).stem, source=str(path), meta=meta)
+
+
+def _joint_names(sc: _Scene, order: list[int]) -> list[str]:
+    """The joints' names; two of one name (two namespaces merged) are kept apart."""
+    names = [_name(sc.objects[i].props[1]) if len(sc.objects[i].props) > 1 else f"joint{i}" for i in order]
+    seen: set[str] = set()
+    for k, n in enumerate(names):
+        if n in seen:
+            names[k] = f"{n}_{k}"
+        seen.add(names[k])
+    return names
+
+
+def _root_frame(sc: _Scene, order: list[int], curve_nodes: set, warn: list) -> tuple:
+    """(rotation, translation cm, scale to cm, the file's cm per unit): the nodes above the root,
+    the axis system and the unit folded into one frame. A node there whose curves hold one
+    value (Blender bakes the armature object so) stands at it; one that moves is reported."""
+    where = sc.where
+    above = np.eye(4)
+    moved = False
+    for a in reversed(sc.ancestors(order[0])):
+        st = _Static(sc.props[a])
+        for cn, prop in [(c, p) for c, p in sc.children.get(a, []) if c in curve_nodes]:
+            attr = {"Lcl Translation": "t", "Lcl Rotation": "r", "Lcl Scaling": "s"}.get(str(prop))
+            for c, ch in sc.linked(cn, "AnimationCurve") if attr else []:
+                v = _array(sc.objects[c], "KeyValueFloat", np.float64, where)
+                axis = {"d|X": 0, "d|Y": 1, "d|Z": 2}.get(str(ch))
+                if axis is None or not v.size or not np.isfinite(v).all():
+                    continue
+                moved |= bool(np.ptp(v) > 1e-6 * max(1.0, float(np.abs(v).max())))
+                getattr(st, attr)[axis] = v[0]
+        above = above @ st.matrix()
+    if moved:
+        warn.append("a node above the skeleton is animated (root motion on a parent node); only its first frame "
+                    "is used: bake that motion onto the root joint to have it in-betweened")
+    unit = _num(sc.settings, "UnitScaleFactor", 1.0)
+    if not unit > 0:
+        raise InputError(f"{where}: UnitScaleFactor {unit:g} is not positive")
+    cols = above[:3, :3]
+    s = np.linalg.norm(cols, axis=0)
+    fq, fs, ft = quat.identity(), 1.0, above[:3, 3].copy()
+    if np.allclose(s, s.mean(), rtol=1e-4) and s.mean() > 0 and np.linalg.det(cols) > 0:
+        fq, fs = quat.from_matrix(cols / s), float(s.mean())
+    else:
+        warn.append("the nodes above the skeleton have non-uniform or mirroring scale; their rotation and scale are ignored")
+    axis_q = _axis_rotation(sc.settings, where)
+    return quat.mul(axis_q, fq), quat.rotate(axis_q, ft) * unit, fs * unit, unit
+
+
+def _joint_channels(sc: _Scene, order: list[int], curve_nodes: set) -> dict:
+    """{(joint, 'Lcl Translation' | 'Lcl Rotation' | 'Lcl Scaling'): {'node': curve node, 'd|X': curve, ...}}."""
+    chans: dict[tuple[int, str], dict[str, int]] = {}
+    joint_of = {m: k for k, m in enumerate(order)}
+    for parent, kids in sc.children.items():
+        for child, prop in kids:
+            if child in curve_nodes and parent in joint_of and prop in ("Lcl Translation", "Lcl Rotation", "Lcl Scaling"):
+                curves = {str(p): c for c, p in sc.linked(child, "AnimationCurve")}
+                chans[(joint_of[parent], str(prop))] = {"node": child, **curves}
+    return chans
+
+
+def _frame_grid(sc: _Scene, stack, chans: dict, J: int, warn: list) -> tuple[int, float, int]:
+    """(first frame's time in ticks, frames per second, frames): the file's TimeMode where the
+    keys lie on it, else the rate they fit; from the take's start where it is before the first
+    key (the frames before it hold)."""
+    where = sc.where
+    times = [_array(sc.objects[c], "KeyTime", np.int64, where) for ch in chans.values() for k, c in ch.items()
+             if k != "node"]
+    times = [t for t in times if t.size]
+    all_t = np.unique(np.concatenate(times)) if times else np.zeros(1, dtype=np.int64)
+    start = _num(sc.props.get(stack, {}), "LocalStart", None) if stack is not None else None
+    lead = (float(all_t[0]) - start) / KTIME_PER_SECOND if start is not None else 0.0
+    t0 = int(start) if 0.0 < lead <= limits.MAX_FRAMES / limits.MIN_FPS else int(all_t[0])
+    fps = _file_fps(sc.settings)
+    sec = (all_t.astype(np.float64) - float(t0)) / KTIME_PER_SECOND
+    if fps is None or not np.all(np.abs(sec * fps - np.rint(sec * fps)) < ALIGN_TOL):
+        stated = fps
+        fps, w = infer_fps(sec)
+        if stated is not None and times:
+            warn.append(f"its key times are not on the frame grid of its TimeMode ({stated:g} fps): read at {fps:g} fps")
+        if w and times:
+            warn.append(w)
+    fps = limits.check_fps(f"{where}: frame rate", fps)
+    T = limits.check_frames(where, int(np.rint(sec[-1] * fps)) + 1, J, fps)
+    off = sec * fps
+    between = int((np.abs(off - np.rint(off)) >= ALIGN_TOL).sum())
+    if between:
+        warn.append(f"{between} key time(s) between frames at {fps:g} fps; sampled, not kept as keys (bake or "
+                    "snap the keys to frames)")
+    return t0, fps, T
+
+
+def _sample(sc: _Scene, chans: dict, static: list, names: list, t0: int, fps: float, T: int, warn: list):
+    """The joints' Lcl translations and Euler angles on every frame (T, J, 3) and the key frames:
+    the frames any joint channel has a key on (the first frame where nothing is animated)."""
+    lcl_t = np.repeat(np.stack([st.t for st in static])[None], T, axis=0)
+    lcl_r = np.repeat(np.stack([st.r for st in static])[None], T, axis=0)
+    keys = np.zeros(T, dtype=bool)
+    scaled = []
+    for (j, prop), ch in chans.items():
+        node_props = sc.props.get(ch["node"], {})
+        for axis, letter in enumerate("XYZ"):
+            cid = ch.get(f"d|{letter}")
+            if cid is None:               # no curve: the curve node's own value
+                v = _num(node_props, f"d|{letter}", None)
+                if v is not None and prop != "Lcl Scaling":
+                    (lcl_t if prop == "Lcl Translation" else lcl_r)[:, j, axis] = v
+                continue
+            vals, kf = _curve(sc, cid, fps, t0, T)
+            keys[kf] = True
+            if prop == "Lcl Translation":
+                lcl_t[:, j, axis] = vals
+            elif prop == "Lcl Rotation":
+                lcl_r[:, j, axis] = vals
+            elif not np.allclose(vals, 1.0, atol=1e-4):
+                scaled.append(names[j])
+    if scaled:
+        warn.append(f"joint {scaled[0]!r} has animated scale; scale is ignored")
+    if not np.allclose(np.stack([st.s for st in static]), 1.0, atol=1e-4):
+        warn.append("joints carry scale; scale is ignored")
+    if not keys.any():
+        keys[0] = True
+    return lcl_t, lcl_r, keys
 
 
 def _up_name(settings: dict) -> str:
