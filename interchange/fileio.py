@@ -30,7 +30,7 @@ from .usdcrate import check_crate_file
 SANDBOX_ENV = "USDINBETWEEN_SANDBOX"
 _sandbox_flag = False
 _USD_EXT = (".usd", ".usda", ".usdc", ".usdz")
-_GLTF_EXT = (".gltf", ".glb")
+_GLTF_EXT = (".gltf", ".glb", ".vrma")
 
 
 def _check_not_read_only(path: Path) -> None:

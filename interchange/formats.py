@@ -23,10 +23,10 @@ from .fileio import check_not_input
 
 BVH_EXTENSIONS = (".bvh",)
 USD_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
-GLTF_EXTENSIONS = (".gltf", ".glb")
+GLTF_EXTENSIONS = (".gltf", ".glb", ".vrma")   # .vrma: VRM Animation (a GLB)
 FBX_EXTENSIONS = (".fbx",)          # read only
 READ_EXTENSIONS = BVH_EXTENSIONS + USD_EXTENSIONS + GLTF_EXTENSIONS + FBX_EXTENSIONS
-WRITE_EXTENSIONS = (".bvh", ".usd", ".usda", ".usdc", ".gltf", ".glb")
+WRITE_EXTENSIONS = (".bvh", ".usd", ".usda", ".usdc", ".gltf", ".glb", ".vrma")
 
 
 def family(path) -> str | None:
@@ -104,7 +104,7 @@ def _check_content(path: Path, fam: str) -> None:
         expected = {"usdz"}
     elif ext == ".usd":
         expected = {"usda", "usdc"}
-    elif ext == ".glb":
+    elif ext in (".glb", ".vrma"):
         expected = {"glb"}
     elif ext == ".gltf":
         expected = {"json"}

@@ -73,7 +73,8 @@ from .keytimes import ALIGN_TOL as _ALIGN_TOL, infer_fps, on_grid as _on_grid
 from .kinematics import bind_pose_rotations, fk
 from .skeleton import Skeleton
 
-EXTENSIONS = (".gltf", ".glb")
+EXTENSIONS = (".gltf", ".glb", ".vrma")
+BINARY_EXTENSIONS = (".glb", ".vrma")      # .vrma: a VRM Animation, a GLB with no skin
 GLB_MAGIC = 0x46546C67
 CHUNK_JSON = 0x4E4F534A
 CHUNK_BIN = 0x004E4942
@@ -187,7 +188,7 @@ def _load(path) -> _Doc:
     p = Path(path)
     ext = p.suffix.lower()
     if ext not in EXTENSIONS:
-        raise InputError(f"{path}: not a glTF file name (expected .gltf or .glb)")
+        raise InputError(f"{path}: not a glTF file name (expected .gltf, .glb or .vrma)")
     try:
         limits.check_file_size(path, p.stat().st_size)
         raw = p.read_bytes()
@@ -195,7 +196,7 @@ def _load(path) -> _Doc:
         raise InputError(f"{path}: no such file") from None
     except OSError as e:
         raise InputError(f"{path}: cannot read ({e.strerror})") from None
-    if ext == ".glb":
+    if ext in BINARY_EXTENSIONS:
         gltf, bin_chunk = _parse_glb(raw, path)
     else:
         if raw[:4] == b"glTF":
@@ -237,7 +238,7 @@ def _load(path) -> _Doc:
                 raise InputError(f"{path}: image {i} has a malformed data uri")
         else:
             _local_uri(uri, folder, f"image {i}", path)
-    return _Doc(p, gltf, buffers, ext == ".glb")
+    return _Doc(p, gltf, buffers, ext in BINARY_EXTENSIONS)
 
 
 def _list(d: dict, key: str, path) -> list:
@@ -460,7 +461,10 @@ def _bind_rotations(doc: _Doc, skin: dict, order: list, parents, rest_t, rest_q)
 
 def _rig(doc: _Doc, skin_index: int) -> _Rig:
     path = doc.path
-    skin = _get(doc, "skins", skin_index, "a skin")
+    skins = _skins(doc)
+    if not isinstance(skin_index, int) or not 0 <= skin_index < len(skins) or not isinstance(skins[skin_index], dict):
+        raise InputError(f"{path}: refers to skin {skin_index!r}, which does not exist")
+    skin = skins[skin_index]
     joints = skin.get("joints")
     if not isinstance(joints, list) or not joints:
         raise InputError(f"{path}: skin {skin_index} has no joints")
@@ -582,10 +586,46 @@ def _targets(anim: dict) -> list[int]:
     return [(c.get("target") or {}).get("node") for c in anim.get("channels", []) or []]
 
 
-def _pick_skin(doc: _Doc, anim: dict | None) -> int:
+def _skins(doc: _Doc) -> list:
+    """The document's skins; for a file with none (animation only, as a VRM Animation
+    ``.vrma``), one virtual skin of the nodes its animations move, the largest tree of them
+    (never written: the file stays skinless)."""
     skins = _list(doc.gltf, "skins", doc.path)
+    if skins:
+        return skins
+    nodes = _list(doc.gltf, "nodes", doc.path)
+    moved = sorted({n for a in (doc.gltf.get("animations") or []) if isinstance(a, dict) for n in _targets(a)
+                    if isinstance(n, int) and 0 <= n < len(nodes)})
+    if not moved:
+        return []
+    parent = _parents_of(doc)
+    top = {n: (_ancestors(n, parent) or [n])[-1] for n in moved}       # the scene-level node above each
+    tree = max(set(top.values()), key=lambda r: (sum(1 for n in moved if top[n] == r), -r))
+    moved = [n for n in moved if top[n] == tree]
+    # the skeleton: every node under the animated nodes' nearest common ancestor (the bones no
+    # channel moves too, as a skin lists them), meshes and cameras left out
+    chains = [_ancestors(n, parent)[::-1] + [n] for n in moved]     # root first
+    k = 0
+    while all(len(c) > k and c[k] == chains[0][k] for c in chains):
+        k += 1
+    root = chains[0][k - 1]
+    kids: dict[int, list[int]] = {}
+    for c, p in parent.items():
+        kids.setdefault(p, []).append(c)
+    joints, stack = [], [root]
+    while stack:
+        n = stack.pop()
+        node = nodes[n] if isinstance(nodes[n], dict) else {}
+        if n == root or not ({"mesh", "camera"} & set(node)):
+            joints.append(n)
+            stack.extend(sorted(kids.get(n, []), reverse=True))
+    return [{"name": "animated nodes", "joints": sorted(joints)}]
+
+
+def _pick_skin(doc: _Doc, anim: dict | None) -> int:
+    skins = _skins(doc)
     if not skins:
-        raise InputError(f"{doc.path}: has no skin, so no skeleton to animate")
+        raise InputError(f"{doc.path}: has no skin and no animated nodes, so no skeleton to animate")
     if anim is None or len(skins) == 1:
         return 0
     tgt = set(_targets(anim))
@@ -797,7 +837,7 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
                     "transform is used, not its animation: bake that motion onto the root joint to have it in-betweened")
     for w in warn:
         warnings.warn(f"{path}: {w}", stacklevel=2)
-    skin = doc.gltf["skins"][rig.skin]
+    skin = _skins(doc)[rig.skin]
     skeleton = Skeleton(names=rig.names, parents=rig.parents, offsets=offsets, rest_rotations=rest_rot,
                         units="centimeters", up_axis="Y", name=skin.get("name") or Path(path).stem,
                         bind_rotations=bind_rot)
@@ -905,9 +945,9 @@ def _image_mime(raw: bytes, f: Path) -> str | None:
 
 def _template_rig(doc: _Doc, clip: Clip) -> tuple[_Rig, list[int]]:
     """The template skin the clip animates and, per clip joint, its node."""
-    skins = _list(doc.gltf, "skins", doc.path)
+    skins = _skins(doc)
     if not skins:
-        raise InputError(f"{doc.path}: the template has no skin to animate")
+        raise InputError(f"{doc.path}: the template has no skin and no animated nodes to animate")
     same = clip.meta.get("format") == "gltf" and clip.meta.get("path") == str(doc.path.resolve())
     order = [clip.meta["skin"]] if same and isinstance(clip.meta.get("skin"), int) and clip.meta["skin"] < len(skins) else []
     order += [i for i in range(len(skins)) if i not in order]
@@ -1062,7 +1102,7 @@ def _add_animation(g: dict, blob: _Blob, clip: Clip, name: str, nodes: list[int]
 
 def _write_file(g: dict, blob: _Blob, path: Path) -> None:
     data = bytes(blob.data)
-    glb = path.suffix.lower() == ".glb"
+    glb = path.suffix.lower() in BINARY_EXTENSIONS
     if data:
         buf = {"byteLength": len(data)}
         if not glb:
@@ -1104,7 +1144,7 @@ def _write_gltf(clip: Clip, path, template=None, variations=None, animation_name
                 replace: bool = False) -> None:
     path = Path(path)
     if path.suffix.lower() not in EXTENSIONS:
-        raise InputError(f"{path}: cannot write glTF with extension {path.suffix!r}; use .gltf or .glb")
+        raise InputError(f"{path}: cannot write glTF with extension {path.suffix!r}; use .gltf, .glb or .vrma")
     src = clip.source if clip.source and Path(clip.source).exists() else None
     check_not_input(path, template, src)
     clips = clips_to_write(clip, variations)

@@ -173,10 +173,9 @@ def cmd_fill(a) -> int:
             filled, report = ib.fill(lafan, sigma=sigma, seed=seed, blend=not a.no_blend, foot_ik=not a.no_foot_ik,
                                      progress=bar)
             results.append((onto_rig(filled, rm, clip), report))
-    template = a.file if Path(a.file).suffix.lower() in (".usda", ".usdc", ".usd", ".usdz", ".gltf", ".glb") else None
-    if template and Path(template).suffix.lower()[:4] != out_path.suffix.lower()[:4] and not (
-            {Path(template).suffix.lower(), out_path.suffix.lower()} <= {".gltf", ".glb"}):
-        template = None  # another format family: write a standalone file
+    from usdinbetween.interchange.formats import family
+    # the input as the output's template where both are one family (USD, glTF): else a standalone file
+    template = a.file if family(a.file) in ("usd", "gltf") and family(a.file) == family(out_path) else None
     # another format: a new file whose animation keeps the source animation's name
     kw = {"template": template, "replace": True} if template else (
         {"animation_name": clip.name or Path(a.file).stem} if out_path.suffix.lower() != ".bvh" else {})

@@ -25,7 +25,7 @@ try {
   const dir = path.dirname(path.resolve(file));
   const report = await validator.validateBytes(bytes, {
     uri: path.basename(file),
-    format: file.toLowerCase().endsWith('.glb') ? 'glb' : 'gltf',
+    format: /\.(glb|vrma)$/i.test(file) ? 'glb' : 'gltf',
     maxIssues: 0,
     writeTimestamp: false,
     // Local resources only, inside the file's folder; never fetch anything remote.

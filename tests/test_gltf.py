@@ -409,11 +409,21 @@ def test_not_what_the_extension_says(tmp_path, small_gltf):
 
 
 def test_no_skin_or_no_animation(small_gltf):
+    """A file with no skin (animation only, as a VRM Animation) is the tree of nodes its
+    animation moves: the same clip as with the skin; with no skin and nothing animated there is
+    no skeleton."""
+    with_skin = read_gltf(small_gltf)
     g = load_json(small_gltf)
     g.pop("skins")
     g["nodes"][-1].pop("skin")
     save_json(small_gltf, g)
-    with pytest.raises(InputError, match="has no skin"):
+    skinless = read_gltf(small_gltf)
+    assert skinless.skeleton.names == with_skin.skeleton.names
+    assert np.abs(fk(skinless.rotations, skinless.positions, skinless.skeleton.parents)[1]
+                  - fk(with_skin.rotations, with_skin.positions, with_skin.skeleton.parents)[1]).max() < 1e-9
+    g["animations"][0]["channels"] = []
+    save_json(small_gltf, g)
+    with pytest.raises(InputError, match="has no skin and no animated nodes"):
         read_gltf(small_gltf)
     g = load_json(small_gltf)
     g.pop("animations")
@@ -884,3 +894,37 @@ def _write_glb(path, doc, blob):
     blob = blob + b"\0" * (-len(blob) % 4)
     body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", len(blob), 0x004E4942) + blob
     Path(path).write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body)
+
+
+def test_a_vrm_animation_fills_as_a_skinless_glb(tmp_path):
+    """A VRM Animation (.vrma) is a GLB with nodes and animations and no skin or mesh: the
+    sample's walk made so (its keys kept) fills like the sample, and the output is a .vrma
+    beside it that the Khronos validator passes, still without a skin."""
+    from usdinbetween.interchange.kinematics import clip_fk
+    from usdinbetween.runtime.cli import main
+    src = tmp_path / "walk.glb"
+    shutil.copy(TESTS.parent / "samples" / "stage.glb", src)
+    doc, blob = _glb_parts(src)
+    doc.pop("skins")
+    for n in doc["nodes"]:
+        n.pop("skin", None)
+        n.pop("mesh", None)
+    doc.pop("meshes", None)
+    doc["extensionsUsed"] = ["VRMC_vrm_animation"]
+    doc["extensions"] = {"VRMC_vrm_animation": {"specVersion": "1.0", "humanoid": {"humanBones": {
+        "hips": {"node": next(i for i, n in enumerate(doc["nodes"]) if n.get("name") == "pelvis")}}}}}
+    vrma = tmp_path / "walk.vrma"
+    _write_glb(vrma, doc, blob)
+    assert main([str(src), "-o", str(tmp_path / "ref.glb")]) == 0
+    assert main([str(vrma)]) == 0
+    out = tmp_path / "walk.inbetween.vrma"
+    ref, got = read_gltf(tmp_path / "ref.glb"), read_gltf(out)
+    assert got.skeleton.names == ref.skeleton.names
+    assert np.abs(clip_fk(got)[1] - clip_fk(ref)[1]).max() < 0.05
+    written, _ = _glb_parts(out)
+    assert "skins" not in written and written["extensions"]["VRMC_vrm_animation"]["specVersion"] == "1.0"
+    r = subprocess.run(["node", str(TESTS / "gltf_validate.mjs"), str(out)], capture_output=True, text=True, timeout=120)
+    if r.returncode == 2 and "not installed" in r.stderr:
+        pytest.skip("gltf-validator is not installed: npm install --prefix tests")
+    rep = json.loads(r.stdout)["issues"]
+    assert rep["numErrors"] == 0, rep["messages"][:5]
