@@ -408,7 +408,7 @@ def mutate(rng: random.Random, name: str, data: bytes, text_layer: bytes | None 
     r = rng.random()
     if r < 0.04:
         return data, None, "none"  # the seed itself: the good path must stay good
-    if r < 0.15 and ext not in ("usdc", "usdz", "glb") and not data.startswith(b"Kaydara"):
+    if r < 0.15 and ext not in ("usdc", "usdz", "glb", "vrma") and not data.startswith(b"Kaydara"):
         out, what = token_mutate(rng, data, 1)
         return out, None, "mild-" + what
     r = rng.random()
@@ -430,8 +430,8 @@ def mutate(rng: random.Random, name: str, data: bytes, text_layer: bytes | None 
         out, what = token_mutate(rng, data)
     elif ext == "bvh":
         out, what = bvh_structural(rng, data)
-    elif ext in ("gltf", "glb"):
-        out, what = gltf_structural(rng, data, ext == "glb")
+    elif ext in ("gltf", "glb", "vrma"):
+        out, what = gltf_structural(rng, data, ext in ("glb", "vrma"))
     else:
         out, what = usda_structural(rng, data)
     return out, None, what

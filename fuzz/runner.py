@@ -41,8 +41,8 @@ from pathlib import Path
 BAD = ("traceback", "hang", "crash", "memory", "bad-exit", "bad-message", "raw-output", "modified-input",
        "leftover", "unreadable-output", "key-changed")
 GOOD = ("ok", "refused")
-FAMILY_OF = {"bvh": "bvh", "gltf": "gltf", "glb": "gltf", "usda": "usd", "usdc": "usd", "usdz": "usd", "usd": "usd",
-             "fbx": "fbx"}
+FAMILY_OF = {"bvh": "bvh", "gltf": "gltf", "glb": "gltf", "vrma": "gltf", "usda": "usd", "usdc": "usd", "usdz": "usd",
+             "usd": "usd", "fbx": "fbx"}
 OUT_EXT = {"bvh": (".bvh", ".usda", ".glb"), "gltf": (".gltf", ".glb", ".usda", ".bvh"),
            "usd": (".usda", ".usdc", ".usd", ".gltf", ".bvh"), "fbx": (".glb", ".usda", ".bvh")}
 

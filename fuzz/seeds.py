@@ -75,6 +75,19 @@ def make_seeds(folder) -> dict:
     g["buffers"][0]["uri"] = "ext.bin"
     (folder / "ext.gltf").write_text(json.dumps(g))
     seeds["gltf"] += [["walk.gltf"], ["walk.glb"], ["rig.glb"], ["ext.gltf", "ext.bin"]]
+    # an animation-only GLB with no skin or mesh, as a VRM Animation
+    import struct
+    raw = (folder / "walk.glb").read_bytes()
+    n = struct.unpack_from("<I", raw, 12)[0]
+    g = json.loads(raw[20:20 + n])
+    g.pop("skins", None)
+    g.pop("meshes", None)
+    g["nodes"] = [{k: v for k, v in node.items() if k not in ("skin", "mesh")} for node in g["nodes"]]
+    js = json.dumps(g).encode()
+    js += b" " * (-len(js) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js + raw[20 + n:]
+    (folder / "walk.vrma").write_bytes(struct.pack("<III", 0x46546C67, 2, 12 + len(body)) + body)
+    seeds["gltf"].append(["walk.vrma"])
 
     write_usd(clip, folder / "walk.usda")
     write_usd(other, folder / "rig.usda")  # the text form of rig.usdc (structural mutations edit it)
