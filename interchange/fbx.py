@@ -13,7 +13,8 @@ slopes). Key frames are the frames any joint channel has a key on; the frame rat
 file's ``TimeMode`` (``CustomFrameRate``) where the keys lie on it, else the one they fit.
 The bind pose (``Pose`` of type ``BindPose``, else the skin clusters' ``TransformLink``) is
 the rig map's calibration candidate. Bones written as plain nodes (``Null``: no ``LimbNode``
-in the file) are found by the skin clusters that bind them.
+in the file) are found by the skin clusters that bind them, or with no skin either, as the
+tree of nodes the take moves.
 
 Written clips go to glTF, USD or BVH: this module does not write FBX.
 """
@@ -167,9 +168,11 @@ def _skeleton_nodes(sc: _Scene) -> tuple[list[int], np.ndarray, list[str]]:
     joints = [i for i, o in sc.objects.items() if o.name == "Model" and sc.model_type(i) in _JOINT_TYPES]
     if not joints:   # bones written as plain nodes (Null), known by the skin clusters that bind them
         joints = [i for i, o in sc.objects.items() if o.name == "Model" and i in sc.cluster_of]
+    if not joints:   # no skin either (an animation exported without its mesh): the animated node tree
+        joints = _animated_tree(sc)
     if not joints:
-        raise InputError(f"{where}: no skeleton (no LimbNode models and no skinned bones); export the character's "
-                         "armature / joints")
+        raise InputError(f"{where}: no skeleton (no LimbNode models, no skinned bones, no animated nodes); export "
+                         "the character's armature / joints")
     jset = set(joints)
     warn = []
     for j in list(joints):       # models between two joints are part of the skeleton
@@ -215,6 +218,35 @@ def _skeleton_nodes(sc: _Scene) -> tuple[list[int], np.ndarray, list[str]]:
     index = {j: k for k, j in enumerate(order)}
     parents = np.array([-1] + [index[joint_parent(j)] for j in order[1:]], dtype=np.int64)
     return order, parents, warn
+
+
+def _animated_tree(sc: _Scene) -> list[int]:
+    """The models under the nearest common ancestor of the models an animation curve node
+    moves (their largest tree), meshes, cameras and lights left out."""
+    moved = sorted({parent for parent, kids in sc.children.items() if sc.kind(parent) == "Model"
+                    for c, prop in kids if sc.kind(c) == "AnimationCurveNode"
+                    and prop in ("Lcl Translation", "Lcl Rotation")})
+    if not moved:
+        return []
+    chains = [sc.ancestors(m)[::-1] + [m] for m in moved]          # root first
+    top: dict[int, list] = {}
+    for c in chains:
+        top.setdefault(c[0], []).append(c)
+    chains = max(top.values(), key=len)
+    k = 0
+    while all(len(c) > k and c[k] == chains[0][k] for c in chains):
+        k += 1
+    root = chains[0][k - 1]
+    kids: dict[int, list[int]] = {}
+    for child, parent in sc.parent_of.items():
+        kids.setdefault(parent, []).append(child)
+    out, stack = [], [root]
+    while stack:
+        m = stack.pop()
+        if m == root or sc.model_type(m) not in ("Mesh", "Camera", "Light"):
+            out.append(m)
+            stack.extend(kids.get(m, []))
+    return out
 
 
 class _Static:

@@ -210,7 +210,7 @@ def test_bad_fbx_is_one_line_and_writes_nothing(tmp_path, capsys):
 
     def no_bones(root):
         objects = root.find("Objects")
-        objects.children = [o for o in objects.children if o.name != "Deformer"]
+        objects.children = [o for o in objects.children if o.name not in ("Deformer", "AnimationCurveNode")]
         for m in objects.find_all("Model"):
             m.props[2] = "Null"
 
@@ -260,8 +260,9 @@ def test_a_deflated_array_is_inflated_no_further_than_its_length(tmp_path, capsy
 def test_bones_written_as_plain_nodes_are_found_by_their_skin_clusters(tmp_path):
     """Some exporters write bones as Null models; the skin clusters that bind them name them.
     The fixture with its LimbNodes made Null and its BindPose left out reads as the fixture,
-    the bind pose then from the clusters' TransformLink matrices; with neither LimbNodes nor
-    clusters it is refused (test above)."""
+    the bind pose then from the clusters' TransformLink matrices; with no clusters either, the
+    tree of nodes the take moves is the skeleton; with no animation either it is refused (test
+    above)."""
     _, root = fbxbinary.parse(FBX.read_bytes(), FBX)
     objects = root.find("Objects")
     objects.children.remove(next(o for o in objects.find_all("Pose") if o.props[2] == "BindPose"))
@@ -275,6 +276,12 @@ def test_bones_written_as_plain_nodes_are_found_by_their_skin_clusters(tmp_path)
     assert np.abs(clip_fk(a)[1] - clip_fk(b)[1]).max() < 1e-9
     assert a.skeleton.bind_rotations is not None
     assert np.abs(a.skeleton.bind_rotations - b.skeleton.bind_rotations).max() < 1e-9
+    # no skin either (an animation exported without its mesh): the tree of nodes the take moves
+    objects.children = [o for o in objects.children if o.name != "Deformer"]
+    p.write_bytes(fbxwrite.write(root))
+    c = read_fbx(p)
+    assert c.skeleton.names == a.skeleton.names and c.skeleton.bind_rotations is None
+    assert np.abs(clip_fk(a)[1] - clip_fk(c)[1]).max() < 1e-9
 
 
 def _animate(root, model_name, prop, values, base=800_000_000):
