@@ -290,6 +290,20 @@ def _default_channels(skeleton: Skeleton) -> list[list[str]]:
     return [list(LAFAN1_ROOT_CHANNELS) if j == 0 else list(LAFAN1_JOINT_CHANNELS) for j in range(len(skeleton))]
 
 
+def bvh_names(names: list[str]) -> list[str]:
+    """Joint names as a BVH line holds them (a name is the rest of its line): line breaks,
+    tabs and other control characters and braces become '_', an empty name is ``joint<k>``,
+    and names made equal so are told apart (an FBX or glTF name may hold any of these)."""
+    out, seen = [], set()
+    for k, n in enumerate(names):
+        s = re.sub(r"[\x00-\x1f\x7f{}]", "_", str(n)).strip() or f"joint{k}"
+        while s in seen:
+            s = f"{s}_{k}"
+        seen.add(s)
+        out.append(s)
+    return out
+
+
 def bvh_text(clip: Clip, channels: list[list[str]] | None = None, precision: int = 6) -> str:
     skel = clip.skeleton
     if channels is None and skel.channels is None:
@@ -309,11 +323,12 @@ def bvh_text(clip: Clip, channels: list[list[str]] | None = None, precision: int
             children[p].append(j)
     fmt = f"{{:.{precision}f}}"
     dfs: list[int] = []  # the order the hierarchy is written in: the motion columns follow it
+    names = bvh_names(skel.names)
 
     def emit(j: int, depth: int):
         dfs.append(j)
         ind = "\t" * depth
-        out.append(f"{ind}{'ROOT' if j == 0 else 'JOINT'} {skel.names[j]}")
+        out.append(f"{ind}{'ROOT' if j == 0 else 'JOINT'} {names[j]}")
         out.append(f"{ind}{{")
         out.append(f"{ind}\tOFFSET " + " ".join(fmt.format(v) for v in skel.offsets[j]))
         out.append(f"{ind}\tCHANNELS {len(channels[j])} " + " ".join(channels[j]))

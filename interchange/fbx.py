@@ -454,13 +454,16 @@ def read_fbx(path, animation=None) -> Clip:
 
 
 def _joint_names(sc: _Scene, order: list[int]) -> list[str]:
-    """The joints' names; two of one name (two namespaces merged) are kept apart."""
-    names = [_name(sc.objects[i].props[1]) if len(sc.objects[i].props) > 1 else f"joint{i}" for i in order]
+    """The joints' names; an unnamed one is ``joint<k>``, two of one name (two namespaces
+    merged) are kept apart."""
+    names = [_name(sc.objects[i].props[1]) if len(sc.objects[i].props) > 1 else "" for i in order]
     seen: set[str] = set()
     for k, n in enumerate(names):
-        if n in seen:
-            names[k] = f"{n}_{k}"
-        seen.add(names[k])
+        n = n.strip() or f"joint{k}"          # an unnamed model
+        while n in seen:
+            n = f"{n}_{k}"
+        names[k] = n
+        seen.add(n)
     return names
 
 

@@ -144,3 +144,19 @@ def test_joint_names_with_spaces(tmp_path):
     out = tmp_path / "out.bvh"
     write_bvh(c, out)
     assert read_bvh(out).skeleton.names == c.skeleton.names
+
+
+def test_names_a_bvh_line_cannot_hold_are_made_writable(tmp_path):
+    """An FBX or glTF joint may be named '' or hold a line break or braces (found by the fuzzer:
+    a BVH written from an FBX with an empty model name did not read back). Written as BVH they
+    are one line each, told apart, and read back as written."""
+    from usdinbetween.interchange.bvh import bvh_names
+    from usdinbetween.interchange.clip import Clip
+    from usdinbetween.interchange.skeleton import Skeleton
+    names = ["Hips", "", "a\nb", "x{y}", "a_b", "Left Arm"]
+    assert bvh_names(names) == ["Hips", "joint1", "a_b", "x_y_", "a_b_4", "Left Arm"]
+    sk = Skeleton(names=names, parents=[-1, 0, 1, 2, 3, 0], offsets=np.ones((6, 3)) * 5)
+    clip = Clip(sk, np.tile([1.0, 0, 0, 0], (3, 6, 1)), np.tile(sk.offsets, (3, 1, 1)), fps=30.0)
+    write_bvh(clip, tmp_path / "x.bvh")
+    back = read_bvh(tmp_path / "x.bvh")
+    assert back.skeleton.names == bvh_names(names) and back.num_frames == 3

@@ -440,3 +440,13 @@ def test_an_ascii_fbx_is_read_as_its_binary_twin(tmp_path):
     assert a.skeleton.names == b.skeleton.names and a.fps == b.fps and (a.keys == b.keys).all()
     assert np.abs(clip_fk(a)[1] - clip_fk(b)[1]).max() < 1e-9
     assert np.abs(a.skeleton.bind_rotations - b.skeleton.bind_rotations).max() < 1e-9
+
+
+def test_an_unnamed_model_is_named_by_its_place(tmp_path):
+    """Found by the fuzzer: a model with an empty name gave a joint named '' (a BVH written from
+    it did not read back). It is joint<k>, its place in the skeleton."""
+    p = tmp_path / "unnamed.fbx"
+    p.write_text(ASCII_CHAIN.replace('"Model::Spine"', '"Model::"'))
+    assert read_fbx(p).skeleton.names == ["Hips", "joint1", "Head"]
+    assert main([str(p), "-o", str(tmp_path / "o.bvh")]) == 0
+    assert read_clip(str(tmp_path / "o.bvh")).skeleton.names == ["Hips", "joint1", "Head"]
