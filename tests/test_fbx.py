@@ -448,5 +448,6 @@ def test_an_unnamed_model_is_named_by_its_place(tmp_path):
     p = tmp_path / "unnamed.fbx"
     p.write_text(ASCII_CHAIN.replace('"Model::Spine"', '"Model::"'))
     assert read_fbx(p).skeleton.names == ["Hips", "joint1", "Head"]
-    assert main([str(p), "-o", str(tmp_path / "o.bvh")]) == 0
+    from usdinbetween.interchange.formats import write_clip
+    write_clip(read_fbx(p), tmp_path / "o.bvh")
     assert read_clip(str(tmp_path / "o.bvh")).skeleton.names == ["Hips", "joint1", "Head"]
