@@ -487,7 +487,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="usdinbetween", description="Learned motion in-betweening for UsdSkel, glTF and BVH.")
+    p = _Parser(prog="usdinbetween", description="Learned motion in-betweening for UsdSkel, glTF, BVH and FBX (read).")
     sub = p.add_subparsers(dest="command")
     f = sub.add_parser("fill", help="fill every gap between keys (the default command: usdinbetween FILE)")
     f.add_argument("file")
