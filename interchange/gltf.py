@@ -586,6 +586,46 @@ def _targets(anim: dict) -> list[int]:
     return [(c.get("target") or {}).get("node") for c in anim.get("channels", []) or []]
 
 
+# VRM humanoid bones (1.0 and 0.x names) -> LaFAN1 joints; Spine1 / Spine2 follow from whether
+# the file has an upper chest (LaFAN1's Spine2 is where the arms leave)
+_VRM_BONES = {"hips": "Hips", "spine": "Spine", "neck": "Neck", "head": "Head"}
+for _s, _S in (("left", "Left"), ("right", "Right")):
+    _VRM_BONES.update({f"{_s}Shoulder": f"{_S}Shoulder", f"{_s}UpperArm": f"{_S}Arm", f"{_s}LowerArm": f"{_S}ForeArm",
+                       f"{_s}Hand": f"{_S}Hand", f"{_s}UpperLeg": f"{_S}UpLeg", f"{_s}LowerLeg": f"{_S}Leg",
+                       f"{_s}Foot": f"{_S}Foot", f"{_s}Toes": f"{_S}Toe"})
+
+
+def _humanoid(doc: _Doc, nodes: list[int]) -> dict | None:
+    """LaFAN1 joint -> clip joint index from the file's VRM humanoid bones (``VRMC_vrm_animation``,
+    ``VRMC_vrm`` or VRM 0.x ``VRM``), or None where it declares none or not every joint the
+    map needs (the rig's structure maps it then)."""
+    ext = doc.gltf.get("extensions") if isinstance(doc.gltf.get("extensions"), dict) else {}
+    bones: dict[str, int] = {}
+    for key in ("VRMC_vrm_animation", "VRMC_vrm", "VRM"):
+        hb = ((ext.get(key) or {}).get("humanoid") or {}).get("humanBones") if isinstance(ext.get(key), dict) else None
+        if isinstance(hb, dict):
+            bones = {str(b): v.get("node") for b, v in hb.items() if isinstance(v, dict)}
+        elif isinstance(hb, list):
+            bones = {str(v.get("bone")): v.get("node") for v in hb if isinstance(v, dict)}
+        if bones:
+            break
+    joint = {n: k for k, n in enumerate(nodes)}
+    bones = {b: joint[n] for b, n in bones.items() if isinstance(n, int) and n in joint}
+    if not bones:
+        return None
+    from .rigmap.names import missing_required
+    from .skeleton import lafan1
+    out = {n: None for n in lafan1().names}
+    for b, name in _VRM_BONES.items():
+        if b in bones:
+            out[name] = bones[b]
+    if "upperChest" in bones:
+        out["Spine1"], out["Spine2"] = bones.get("chest"), bones["upperChest"]
+    else:
+        out["Spine2"] = bones.get("chest")
+    return None if missing_required(out) else out
+
+
 def _skins(doc: _Doc) -> list:
     """The document's skins; for a file with none (animation only, as a VRM Animation
     ``.vrma``), one virtual skin of the nodes its animations move, the largest tree of them
@@ -840,7 +880,7 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     skin = _skins(doc)[rig.skin]
     skeleton = Skeleton(names=rig.names, parents=rig.parents, offsets=offsets, rest_rotations=rest_rot,
                         units="centimeters", up_axis="Y", name=skin.get("name") or Path(path).stem,
-                        bind_rotations=bind_rot)
+                        bind_rotations=bind_rot, humanoid=_humanoid(doc, list(rig.nodes)))
     meta = dict(format="gltf", path=str(Path(path).resolve()), skin=rig.skin, joint_nodes=list(rig.nodes),
                 extra_root=rig.extra_root, animation=ai, animation_name=aname, time_offset=t0, key_times=key_times,
                 source_animation_name=raw_name,

@@ -20,7 +20,8 @@ class Skeleton:
     ``end_sites`` maps a joint index to the offsets of its BVH End Site children, kept so
     that a BVH written back keeps them. ``bind_rotations`` (J, 4), where the file has one that
     is not its rest pose: the local rotations of the pose the rig was skinned in (USD
-    ``bindTransforms``); the rig map calibrates on it before the rest pose.
+    ``bindTransforms``); the rig map calibrates on it before the rest pose. ``humanoid``, where
+    the file declares its humanoid bones (VRM): LaFAN1 joint -> joint index, the rig map's map.
     """
 
     names: list[str]
@@ -33,6 +34,7 @@ class Skeleton:
     end_sites: dict[int, list[np.ndarray]] = field(default_factory=dict)
     channels: list[list[str]] | None = None  # BVH channel names per joint, when read from BVH
     bind_rotations: np.ndarray | None = None
+    humanoid: dict | None = None   # LaFAN1 joint -> joint index, as the file declares it (VRM humanoid bones)
 
     def __post_init__(self):
         self.names = list(self.names)
@@ -83,7 +85,8 @@ class Skeleton:
                  rest_rotations=self.rest_rotations.copy(), units=self.units, up_axis=self.up_axis,
                  name=self.name, end_sites={k: [o.copy() for o in v] for k, v in self.end_sites.items()},
                  channels=[list(c) for c in self.channels] if self.channels else None,
-                 bind_rotations=None if self.bind_rotations is None else self.bind_rotations.copy())
+                 bind_rotations=None if self.bind_rotations is None else self.bind_rotations.copy(),
+                 humanoid=None if self.humanoid is None else dict(self.humanoid))
         d.update(changes)
         return Skeleton(**d)
 

@@ -928,3 +928,54 @@ def test_a_vrm_animation_fills_as_a_skinless_glb(tmp_path):
         pytest.skip("gltf-validator is not installed: npm install --prefix tests")
     rep = json.loads(r.stdout)["issues"]
     assert rep["numErrors"] == 0, rep["messages"][:5]
+
+
+UE5_AS_VRM = {"hips": "pelvis", "spine": "spine_01", "chest": "spine_03", "upperChest": "spine_05", "neck": "neck_01",
+              "head": "head", "leftShoulder": "clavicle_l", "leftUpperArm": "upperarm_l", "leftLowerArm": "lowerarm_l",
+              "leftHand": "hand_l", "rightShoulder": "clavicle_r", "rightUpperArm": "upperarm_r",
+              "rightLowerArm": "lowerarm_r", "rightHand": "hand_r", "leftUpperLeg": "thigh_l", "leftLowerLeg": "calf_l",
+              "leftFoot": "foot_l", "leftToes": "ball_l", "rightUpperLeg": "thigh_r", "rightLowerLeg": "calf_r",
+              "rightFoot": "foot_r", "rightToes": "ball_r"}
+
+
+@pytest.mark.parametrize("version", ["1.0", "0.x"])
+def test_vrm_humanoid_bones_are_the_rig_map(tmp_path, capsys, version):
+    """A VRM file names its humanoid bones (VRMC_vrm / VRMC_vrm_animation as a dict, VRM 0.x as
+    a list): that is the rig map (the sides still checked). The sample's bones declared so fill
+    as the sample does (the structure finds the same map); declared with left and right
+    swapped, the file is refused, named, in one line."""
+    from usdinbetween.interchange.kinematics import clip_fk
+    from usdinbetween.runtime.cli import main
+    src = TESTS.parent / "samples" / "stage.glb"
+
+    def with_bones(name, bones):
+        doc, blob = _glb_parts(src)
+        node = {n.get("name"): i for i, n in enumerate(doc["nodes"])}
+        if version == "1.0":
+            ext = {"VRMC_vrm": {"specVersion": "1.0", "humanoid": {"humanBones": {
+                b: {"node": node[n]} for b, n in bones.items()}}}}
+        else:
+            ext = {"VRM": {"humanoid": {"humanBones": [{"bone": b, "node": node[n]} for b, n in bones.items()]}}}
+        doc["extensions"], doc["extensionsUsed"] = ext, list(ext)
+        p = tmp_path / name
+        _write_glb(p, doc, blob)
+        return p
+
+    vrm = with_bones("vrm.glb", UE5_AS_VRM)
+    assert read_gltf(vrm).skeleton.humanoid["Spine2"] == read_gltf(vrm).skeleton.names.index("spine_05")
+    assert main(["info", str(vrm)]) == 0
+    assert "joints from the file's humanoid bones (VRM)" in capsys.readouterr().out
+    assert main(["rigmap", str(vrm)]) == 0
+    assert "the file's VRM humanoid bones" in capsys.readouterr().out
+    assert main([str(vrm), "-o", str(tmp_path / "vrm_out.glb")]) == 0
+    assert main([str(src), "-o", str(tmp_path / "ref.glb")]) == 0
+    a, b = read_gltf(tmp_path / "vrm_out.glb"), read_gltf(tmp_path / "ref.glb")
+    assert np.abs(clip_fk(a)[1] - clip_fk(b)[1]).max() < 0.05
+    swap = {b: (n[:-2] + ("_r" if n.endswith("_l") else "_l") if n[-2:] in ("_l", "_r") else n)
+            for b, n in UE5_AS_VRM.items()}
+    bad = with_bones("swapped.glb", swap)
+    capsys.readouterr()
+    assert main([str(bad), "-o", str(tmp_path / "bad_out.glb")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "swapped.glb" in err[0] and "left" in err[0].lower(), err
+    assert not (tmp_path / "bad_out.glb").exists()

@@ -215,6 +215,8 @@ class RigMap:
         disagree structure wins. When no humanoid structure is found (an IK-style rig whose
         feet are not below the legs) a preset that fits by names is used, else RigMapError."""
         names = skeleton.names
+        if skeleton.humanoid:       # the file says which joint is which (VRM): its word, the sides checked
+            return "humanoid", dict(skeleton.humanoid), {}, None, ["joints from the file's humanoid bones (VRM)"]
         pname, pmap = nm.choose_preset(names)
         poses = _own_poses(skeleton)
         if pname:  # a known rig whose rest pose is not standing (LaFAN1, Bandai): its stored pose
@@ -592,7 +594,8 @@ class RigMap:
         """LaFAN1 joint -> (confidence or None, reason)."""
         if self.structure is not None:
             return {n: (jm.confidence, jm.reason) for n, jm in self.structure.detail.items()}
-        how = "given by the map" if self.preset.startswith("json") else f"joint names of preset {self.preset}"
+        how = ("given by the map" if self.preset.startswith("json") else
+               "the file's VRM humanoid bones" if self.preset == "humanoid" else f"joint names of preset {self.preset}")
         return {n: (None, how if s is not None else "not mapped: interpolated") for n, s in self.correspondence()}
 
     def skipped(self) -> dict[str, str]:
