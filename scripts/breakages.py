@@ -87,10 +87,10 @@ BREAKAGES = [
     B("gltf_writer_in_place", "glTF writer without temp file + rename", "interchange/gltf.py",
       'with atomic_open(path, "wb") as f:', 'with open(path, "wb") as f:',
       tests=["tests/test_promises_io.py", "-k", "gltf or glb"]),
-    B("keys_translations_plus_1cm", "authored keys: translations +1 cm", "runtime/cli.py",
+    B("keys_translations_plus_1cm", "authored keys: translations +1 cm", "interchange/rigmap/carryback.py",
       "    out.positions[k] = original.positions[k]\n", "    out.positions[k] = original.positions[k] + 1.0\n",
       tests=["tests/test_promises_keys.py", "-k", "bit_for_bit or bvh_fill or transition"]),
-    B("keys_rotations_tilted", "authored keys: rotations tilted 0.46 deg", "runtime/cli.py",
+    B("keys_rotations_tilted", "authored keys: rotations tilted 0.46 deg", "interchange/rigmap/carryback.py",
       "    out.rotations[k] = original.rotations[k]\n",
       "    out.rotations[k] = quat.normalize(original.rotations[k] + np.array([0.0, 0.004, 0.0, 0.0]))\n",
       tests=["tests/test_promises_keys.py", "-k", "bit_for_bit or bvh_fill or transition"]),
@@ -128,6 +128,16 @@ BREAKAGES = [
       '    with atomic_path(path, suffix=".tmp") as tmp:   # a failed save leaves no temporary file\n'
       "        torch.save(state, tmp)\n", "    torch.save(state, path)\n",
       tests=["tests/test_promises_io.py", "-k", "checkpoint"]),
+    B("fbx_rotation_active_ignored", "FBX: pre / post rotations applied where RotationActive is not set",
+      "interchange/fbx.py", '        active = bool(_num(props, "RotationActive", 0))\n', "        active = True\n",
+      tests=["tests/test_fbx.py", "-k", "blenders"]),
+    B("fbx_axis_system_ignored", "FBX: the file's axis system (Z up) not turned Y up", "interchange/fbx.py",
+      "    return quat.from_matrix(m)\n", "    return quat.identity()\n", tests=["tests/test_fbx.py", "-k", "blenders"]),
+    B("fbx_euler_order_reversed", "FBX: Euler angles composed in the reverse order", "interchange/fbx.py",
+      "    rev = order[::-1]\n", "    rev = order\n", tests=["tests/test_fbx.py"]),
+    B("bind_pose_ignored", "rig map: the bind pose not tried before the rest pose", "interchange/rigmap/rigmap.py",
+      '    bind = [] if src.bind_rotations is None else [(src.bind_rotations, "bind pose")]\n', "    bind = []\n",
+      tests=["tests/test_usd_engines.py", "tests/test_gltf.py", "-k", "bind"]),
 ]
 
 
@@ -158,6 +168,9 @@ def copy_tree(dst: Path) -> Path:
 
 def env_for(dst: Path) -> dict:
     env = dict(os.environ, PYTHONPATH=str(dst / "pkg"), PYTHONDONTWRITEBYTECODE="1")
+    blender = ROOT / ".blender-venv" / "bin" / "python"      # not copied: the copy's Blender tests use this one
+    if "USDINBETWEEN_BLENDER_PYTHON" not in env and blender.exists():
+        env["USDINBETWEEN_BLENDER_PYTHON"] = str(blender)
     return env
 
 
