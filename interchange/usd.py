@@ -75,6 +75,7 @@ import numpy as np
 from . import quat
 from .clip import Clip, clips_to_write
 from .errors import AmbiguousInputError, InputError
+from .framedigest import edited_frames, frame_digests
 from .kinematics import bind_pose_rotations
 from . import limits
 from .fileio import atomic_path, check_not_input, check_usd_layers
@@ -83,6 +84,7 @@ from .skeleton import Skeleton
 READ_EXTENSIONS = (".usd", ".usda", ".usdc", ".usdz")
 WRITE_EXTENSIONS = (".usd", ".usda", ".usdc")
 KEYS_CUSTOM_DATA = "usdinbetween:keyTimeCodes"
+DIGESTS_CUSTOM_DATA = "usdinbetween:frameDigests"     # framedigest: the frames as written
 
 # World (x, y, z) of a Z-up stage -> (x, z, -y) in Y up: -90 degrees about X.
 _ZUP_TO_YUP = quat.from_angle_axis(-np.pi / 2, np.array([1.0, 0.0, 0.0]))
@@ -635,6 +637,15 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
         keys[k[(k >= 0) & (k < T)]] = True
     if not keys.any() and not samples:
         keys[:] = True  # only default values: a single still pose, authored
+    digests = anim_prim.GetCustomDataByKey(DIGESTS_CUSTOM_DATA)
+    if stored is not None and digests is not None and trans is not None and rots is not None:
+        edited = edited_frames(digests, trans.astype(np.float32), rots.astype(np.float32))
+        if edited is not None and (edited & ~keys).any():
+            e = np.flatnonzero(edited & ~keys)
+            keys[e] = True
+            shown = ", ".join(f"{start + f * step:g}" for f in e[:10]) + (" ..." if len(e) > 10 else "")
+            warn.append(f"{len(e)} frame(s) between the keys usdinbetween stored were edited since it wrote them "
+                        f"(time codes {shown}): kept as keys")
 
     for w in warn:
         warnings.warn(f"{path}: {w}", stacklevel=2)
@@ -809,6 +820,7 @@ def _author_animation(stage, layer, anim_path, tokens, rot, pos, keys_tc, start,
     px = np.ascontiguousarray(pos, dtype=np.float32)
     sx = None if scales is None else np.ascontiguousarray(scales, dtype=np.float16)
     s_spec = et.MapToSpecPath(s_attr.GetPath())
+    anim.GetPrim().SetCustomDataByKey(DIGESTS_CUSTOM_DATA, Vt.Int64Array([int(d) for d in frame_digests(px, qx)]))
     with Sdf.ChangeBlock():
         for f in range(q.shape[0]):
             tc = start + f * step

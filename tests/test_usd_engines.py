@@ -315,3 +315,29 @@ def test_a_clip_sampled_on_every_frame_says_how_to_choose_keys(tmp_path, capsys)
     assert "every frame is a key" in said and "--keys" in said and "sampled" in said and not out.exists()
     assert main(["info", BLENDER_USD]) == 0
     assert "gaps to fill: 0 (every frame is a key" in capsys.readouterr().out
+
+
+def test_a_pose_edited_between_the_stored_keys_is_kept_when_filled_again(tmp_path, capsys):
+    """A filled file keeps its key list in customData, and so does a tool that edits it (Houdini,
+    Omniverse). A pose changed at a generated frame (25, between keys 10 and 40) is found by the
+    frame fingerprints written beside the list: filled again, it is kept as a key, bit for bit,
+    with a warning naming its time code; an unedited refill warns of nothing."""
+    src = _flat(tmp_path)
+    a = tmp_path / "a.usda"
+    assert main([str(src), "-o", str(a)]) == 0
+    capsys.readouterr()
+    assert main([str(a), "-o", str(tmp_path / "again.usda")]) == 0
+    assert "edited since" not in capsys.readouterr().err
+    st = Usd.Stage.Open(str(a))
+    rot = UsdSkel.Animation(st.GetPrimAtPath(ANIM)).GetRotationsAttr()
+    v = np.asarray(rot.Get(25.0)).copy()
+    v[3] = [0.0, 0.0, 0.2588190, 0.9659258]
+    rot.Set(Vt.QuatfArray.FromNumpy(v.astype(np.float32)), 25.0)
+    edited = tmp_path / "edited.usda"
+    st.GetRootLayer().Export(str(edited))
+    out = tmp_path / "out.usda"
+    assert main([str(edited), "-o", str(out)]) == 0
+    msgs = [ln for ln in capsys.readouterr().err.splitlines() if "edited since" in ln]
+    assert len(msgs) == 1 and "edited.usda" in msgs[0] and "time codes 25)" in msgs[0], msgs
+    assert np.array_equal(_samples(out, "rotations")[25.0], v.astype(np.float32))
+    assert not np.array_equal(_samples(out, "rotations")[26.0], _samples(edited, "rotations")[26.0])
