@@ -69,6 +69,7 @@ from . import gltfprune, limits, quat
 from .clip import Clip, clips_to_write
 from .errors import InputError
 from .fileio import atomic_open, check_not_input
+from .framedigest import edited_frames, frame_digests
 from .keytimes import ALIGN_TOL as _ALIGN_TOL, infer_fps, on_grid as _on_grid
 from .kinematics import bind_pose_rotations, fk
 from .skeleton import Skeleton
@@ -748,7 +749,7 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     samplers = anim.get("samplers") or []
     where = f"{path}: animation {aname!r}"
 
-    chans = []
+    chans, raw = [], []
     above = set(_ancestors(rig.nodes[0], _parents_of(doc)))
     moved = []                              # nodes above the skeleton that this animation moves
     for ci, ch in enumerate(anim.get("channels") or []):
@@ -783,6 +784,7 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
             k = int(np.argwhere(~np.isfinite(out).all(axis=1))[0][0])
             raise InputError(f"{where}: non-finite {prop} value at key {k} of sampler {si} "
                              f"(joint {rig.names[index[node]]!r})")
+        raw.append((int(node), prop, t, out.astype(np.float32)))      # as written: the frames' fingerprints
         if prop == "translation":
             limits.check_values(f"{where}: sampler {si} output", out, "translation")
         if prop == "rotation":
@@ -847,6 +849,17 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     stored = extras.get("keys")
     if isinstance(stored, list) and stored and all(isinstance(k, int) and 0 <= k < T for k in stored):
         keys[stored] = True
+        # frames edited since this tool wrote them (their samples no longer match): keys too
+        edited = None
+        if "frame_digests" in extras and raw and all(len(t) == T and len(o) == T for _, p_, t, o in raw if p_ != "scale"):
+            edited = edited_frames(extras["frame_digests"], *[o for _, _, _, o in sorted(
+                (c for c in raw if c[1] != "scale"), key=lambda c: (c[0], c[1]))])
+        if edited is not None and (edited & ~keys).any():
+            e = np.flatnonzero(edited & ~keys)
+            keys[e] = True
+            shown = ", ".join(str(int(f)) for f in e[:10]) + (" ..." if len(e) > 10 else "")
+            warn.append(f"{len(e)} frame(s) between the keys usdinbetween stored were edited since it wrote them "
+                        f"(frames {shown}): kept as keys")
     else:
         kf = np.rint((all_t - t0) * fps).astype(np.int64)
         keys[np.clip(kf, 0, T - 1)] = True
@@ -1080,6 +1093,12 @@ def _sampler_accessors(anim) -> set[int]:
             for k in ("input", "output") if isinstance(s.get(k), int)}
 
 
+def _frame_digests(channels: list) -> list[int]:
+    """Per-frame fingerprints (framedigest) of (node, path, (T, w) values as written) channels,
+    in node and path order, so the file's channel order does not matter."""
+    return [int(d) for d in frame_digests(*[a for _, _, a in sorted(channels, key=lambda c: (c[0], c[1]))])]
+
+
 def _add_animation(g: dict, blob: _Blob, clip: Clip, name: str, nodes: list[int], fq, ft_cm, fs,
                    time_offset: float, at: int | None = None, key_times: dict | None = None) -> set[int]:
     """Add (or, ``at``, replace) the clip's animation; returns the accessors of the samplers
@@ -1115,7 +1134,9 @@ def _add_animation(g: dict, blob: _Blob, clip: Clip, name: str, nodes: list[int]
     keys = [int(k) for k in np.nonzero(clip.keys)[0]]
     anims = g.setdefault("animations", [])
     new = {"name": name, "channels": channels, "samplers": samplers,
-           "extras": {EXTRAS_KEY: {"fps": float(clip.fps), "keys": keys}}}
+           "extras": {EXTRAS_KEY: {"fps": float(clip.fps), "keys": keys,
+                                   "frame_digests": _frame_digests([(int(n), p, a) for j, n in enumerate(nodes)
+                                                                    for p, a in (("rotation", rq[j]), ("translation", tr[j]))])}}}
     if at is not None and 0 <= at < len(anims) and isinstance(anims[at], dict):
         # Replace the source animation in place; keep its channels on anything not written
         # here (other nodes, scale, morph weights) and its other extras.

@@ -762,11 +762,15 @@ def test_a_fill_in_place_leaves_no_unused_objects_and_keeps_the_mesh(tmp_path):
     for k in before:
         assert np.array_equal(before[k], after[k]), k
     assert_same_clip(read_gltf(out), c)
-    # rewriting the output again: the same size (the previous keys do not pile up)
+    # rewriting the output again: the same binary data and objects (the previous keys do not pile up;
+    # the JSON may differ by a few digits of the frame fingerprints)
     c2 = read_gltf(out)
     out2 = tmp_path / "out2.glb"
     write_gltf(c2, out2, template=out, replace=True)
-    assert out2.stat().st_size == out.stat().st_size
+    (j1, b1), (j2, b2) = _glb_parts(out), _glb_parts(out2)
+    assert len(b2) == len(b1) and len(j2["accessors"]) == len(j1["accessors"])
+    assert len(j2["bufferViews"]) == len(j1["bufferViews"])
+    assert abs(out2.stat().st_size - out.stat().st_size) < 64
     # a user's own unused accessor is theirs: kept (one INFO, as in their file)
     g = _glb_json(src)
     g["accessors"].append(dict(g["accessors"][0]))
@@ -979,3 +983,37 @@ def test_vrm_humanoid_bones_are_the_rig_map(tmp_path, capsys, version):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "swapped.glb" in err[0] and "left" in err[0].lower(), err
     assert not (tmp_path / "bad_out.glb").exists()
+
+
+def test_a_pose_edited_between_the_stored_keys_is_kept_when_filled_again(tmp_path, capsys):
+    """A filled glTF keeps its key list and frame fingerprints in the animation's extras (a tool
+    that keeps extras may let the animator change a pose between the keys; Blender drops them).
+    A rotation changed at frame 25, between keys 10 and 40: filled again, frame 25 is a key,
+    bit for bit, with a warning naming it; an unedited refill warns of nothing. The fingerprints
+    are extras: the Khronos validator still passes the file."""
+    from usdinbetween.runtime.cli import main
+    a = tmp_path / "a.glb"
+    assert main([str(TESTS.parent / "samples" / "stage.glb"), "-o", str(a)]) == 0
+    capsys.readouterr()
+    assert main([str(a), "-o", str(tmp_path / "again.glb")]) == 0
+    assert "edited since" not in capsys.readouterr().err
+    doc, blob = _glb_parts(a)
+    blob = bytearray(blob)
+    anim = doc["animations"][0]
+    assert len(anim["extras"]["usdinbetween"]["frame_digests"]) == 221
+    ch = next(c for c in anim["channels"] if c["target"]["path"] == "rotation" and c["target"]["node"] == 5)
+    acc = doc["accessors"][anim["samplers"][ch["sampler"]]["output"]]
+    off = doc["bufferViews"][acc["bufferView"]].get("byteOffset", 0) + acc.get("byteOffset", 0) + 25 * 16
+    struct.pack_into("<4f", blob, off, 0.0, 0.0, 0.2588190, 0.9659258)
+    edited = tmp_path / "edited.glb"
+    _write_glb(edited, doc, bytes(blob))
+    out = tmp_path / "out.glb"
+    assert main([str(edited), "-o", str(out)]) == 0
+    msgs = [ln for ln in capsys.readouterr().err.splitlines() if "edited since" in ln]
+    assert len(msgs) == 1 and "edited.glb" in msgs[0] and "(frames 25)" in msgs[0], msgs
+    got, src = read_gltf(out), read_gltf(edited)
+    assert got.keys[25] and np.abs(got.rotations[25] - src.rotations[25]).max() < 1e-6
+    r = subprocess.run(["node", str(TESTS / "gltf_validate.mjs"), str(a)], capture_output=True, text=True, timeout=120)
+    if r.returncode == 2 and "not installed" in r.stderr:
+        pytest.skip("gltf-validator is not installed: npm install --prefix tests")
+    assert json.loads(r.stdout)["issues"]["numErrors"] == 0
