@@ -31,7 +31,7 @@ from .errors import InputError
 from .fbxbinary import MAX_VERSION, MIN_VERSION, Node, parse
 from .keytimes import ALIGN_TOL, infer_fps
 from .kinematics import bind_pose_rotations
-from .skeleton import Skeleton
+from .skeleton import Skeleton, moved_subtree
 
 EXTENSIONS = (".fbx",)
 KTIME_PER_SECOND = 46_186_158_000
@@ -228,25 +228,10 @@ def _animated_tree(sc: _Scene) -> list[int]:
                     and prop in ("Lcl Translation", "Lcl Rotation")})
     if not moved:
         return []
-    chains = [sc.ancestors(m)[::-1] + [m] for m in moved]          # root first
-    top: dict[int, list] = {}
-    for c in chains:
-        top.setdefault(c[0], []).append(c)
-    chains = max(top.values(), key=len)
-    k = 0
-    while all(len(c) > k and c[k] == chains[0][k] for c in chains):
-        k += 1
-    root = chains[0][k - 1]
     kids: dict[int, list[int]] = {}
     for child, parent in sc.parent_of.items():
         kids.setdefault(parent, []).append(child)
-    out, stack = [], [root]
-    while stack:
-        m = stack.pop()
-        if m == root or sc.model_type(m) not in ("Mesh", "Camera", "Light"):
-            out.append(m)
-            stack.extend(kids.get(m, []))
-    return out
+    return moved_subtree(moved, sc.ancestors, kids, lambda m: sc.model_type(m) not in ("Mesh", "Camera", "Light"))
 
 
 class _Static:

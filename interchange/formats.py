@@ -15,6 +15,7 @@ is ignored (the output is then written standalone); BVH takes no template.
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from .clip import Clip
@@ -191,7 +192,6 @@ def list_animations(path) -> tuple[list[str], int | None]:
 def split_animation(spec: str) -> tuple[str, str | None]:
     """``FILE:NAME`` -> (FILE, NAME) when FILE has a clip file's extension; else (spec, None).
     A drive letter (``C:\\x.glb``) is not taken for a name."""
-    import re
     spec = str(spec)
     # the first clip extension followed by ':' ends the file: a take name may hold ':' itself
     # (Maya's 'Character1:Take 001'; the last ':' split it inside the name)

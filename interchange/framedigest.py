@@ -31,3 +31,15 @@ def edited_frames(stored, *arrays: np.ndarray) -> np.ndarray | None:
     if not len(arrays) or d.size != len(arrays[0]):
         return None
     return frame_digests(*arrays) != d
+
+
+def keep_edited(keys: np.ndarray, edited: np.ndarray | None, what: str, label) -> str | None:
+    """Mark the edited frames that are not keys as keys (in place); the warning that says so,
+    naming them as ``what`` ('time codes', 'frames') with ``label(frame)``, or None."""
+    if edited is None or not (edited & ~keys).any():
+        return None
+    e = np.flatnonzero(edited & ~keys)
+    keys[e] = True
+    shown = ", ".join(label(int(f)) for f in e[:10]) + (" ..." if len(e) > 10 else "")
+    return (f"{len(e)} frame(s) between the keys usdinbetween stored were edited since it wrote them ({what} {shown}): "
+            "kept as keys")

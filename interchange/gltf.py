@@ -69,10 +69,10 @@ from . import gltfprune, limits, quat
 from .clip import Clip, clips_to_write
 from .errors import InputError
 from .fileio import atomic_open, check_not_input
-from .framedigest import edited_frames, frame_digests
+from .framedigest import edited_frames, frame_digests, keep_edited
 from .keytimes import ALIGN_TOL as _ALIGN_TOL, infer_fps, on_grid as _on_grid
 from .kinematics import bind_pose_rotations, fk
-from .skeleton import Skeleton
+from .skeleton import Skeleton, moved_subtree
 
 EXTENSIONS = (".gltf", ".glb", ".vrma")
 BINARY_EXTENSIONS = (".glb", ".vrma")      # .vrma: a VRM Animation, a GLB with no skin
@@ -640,27 +640,12 @@ def _skins(doc: _Doc) -> list:
     if not moved:
         return []
     parent = _parents_of(doc)
-    top = {n: (_ancestors(n, parent) or [n])[-1] for n in moved}       # the scene-level node above each
-    tree = max(set(top.values()), key=lambda r: (sum(1 for n in moved if top[n] == r), -r))
-    moved = [n for n in moved if top[n] == tree]
-    # the skeleton: every node under the animated nodes' nearest common ancestor (the bones no
-    # channel moves too, as a skin lists them), meshes and cameras left out
-    chains = [_ancestors(n, parent)[::-1] + [n] for n in moved]     # root first
-    k = 0
-    while all(len(c) > k and c[k] == chains[0][k] for c in chains):
-        k += 1
-    root = chains[0][k - 1]
     kids: dict[int, list[int]] = {}
     for c, p in parent.items():
         kids.setdefault(p, []).append(c)
-    joints, stack = [], [root]
-    while stack:
-        n = stack.pop()
-        node = nodes[n] if isinstance(nodes[n], dict) else {}
-        if n == root or not ({"mesh", "camera"} & set(node)):
-            joints.append(n)
-            stack.extend(sorted(kids.get(n, []), reverse=True))
-    return [{"name": "animated nodes", "joints": sorted(joints)}]
+    joints = moved_subtree(moved, lambda n: _ancestors(n, parent), kids,
+                           lambda n: not (isinstance(nodes[n], dict) and {"mesh", "camera"} & set(nodes[n])))
+    return [{"name": "animated nodes", "joints": joints}]
 
 
 def _pick_skin(doc: _Doc, anim: dict | None) -> int:
@@ -749,7 +734,9 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     samplers = anim.get("samplers") or []
     where = f"{path}: animation {aname!r}"
 
-    chans, raw = [], []
+    extras = (anim.get("extras") or {}).get(EXTRAS_KEY) if isinstance(anim.get("extras"), dict) else None
+    extras = extras if isinstance(extras, dict) else {}
+    chans, raw = [], []       # raw: the values as written, where this tool stored their fingerprints
     above = set(_ancestors(rig.nodes[0], _parents_of(doc)))
     moved = []                              # nodes above the skeleton that this animation moves
     for ci, ch in enumerate(anim.get("channels") or []):
@@ -784,7 +771,8 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
             k = int(np.argwhere(~np.isfinite(out).all(axis=1))[0][0])
             raise InputError(f"{where}: non-finite {prop} value at key {k} of sampler {si} "
                              f"(joint {rig.names[index[node]]!r})")
-        raw.append((int(node), prop, t, out.astype(np.float32)))      # as written: the frames' fingerprints
+        if "frame_digests" in extras and prop != "scale":
+            raw.append((int(node), prop, t, out.astype(np.float32)))
         if prop == "translation":
             limits.check_values(f"{where}: sampler {si} output", out, "translation")
         if prop == "rotation":
@@ -803,8 +791,6 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
 
     all_t = np.unique(np.concatenate([c[2] for c in chans]))
     t0 = float(all_t[0])
-    extras = (anim.get("extras") or {}).get(EXTRAS_KEY) if isinstance(anim.get("extras"), dict) else None
-    extras = extras if isinstance(extras, dict) else {}
     stored = extras.get("fps")
     stored = float(stored) if isinstance(stored, (int, float)) and np.isfinite(stored) and stored > 0 else None
     if stored is not None and not limits.MIN_FPS <= stored <= limits.MAX_FPS:
@@ -850,16 +836,11 @@ def _read_gltf(path, animation=None, fps: float | None = None) -> Clip:
     if isinstance(stored, list) and stored and all(isinstance(k, int) and 0 <= k < T for k in stored):
         keys[stored] = True
         # frames edited since this tool wrote them (their samples no longer match): keys too
-        edited = None
-        if "frame_digests" in extras and raw and all(len(t) == T and len(o) == T for _, p_, t, o in raw if p_ != "scale"):
-            edited = edited_frames(extras["frame_digests"], *[o for _, _, _, o in sorted(
-                (c for c in raw if c[1] != "scale"), key=lambda c: (c[0], c[1]))])
-        if edited is not None and (edited & ~keys).any():
-            e = np.flatnonzero(edited & ~keys)
-            keys[e] = True
-            shown = ", ".join(str(int(f)) for f in e[:10]) + (" ..." if len(e) > 10 else "")
-            warn.append(f"{len(e)} frame(s) between the keys usdinbetween stored were edited since it wrote them "
-                        f"(frames {shown}): kept as keys")
+        if raw and all(len(t) == T and len(o) == T for _, _, t, o in raw):
+            note = keep_edited(keys, edited_frames(extras["frame_digests"], *[o for *_, o in sorted(
+                raw, key=lambda c: (c[0], c[1]))]), "frames", str)
+            if note:
+                warn.append(note)
     else:
         kf = np.rint((all_t - t0) * fps).astype(np.int64)
         keys[np.clip(kf, 0, T - 1)] = True

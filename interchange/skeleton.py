@@ -100,6 +100,30 @@ def ancestors(parents, j: int) -> list[int]:
     return out[::-1]
 
 
+def moved_subtree(moved, ancestors, children: dict, keep) -> list[int]:
+    """The skeleton of a file that lists no bones and only animates them: the nodes under the
+    nearest common ancestor of the ``moved`` nodes that lie in the largest tree (by top-most
+    ancestor), that ancestor included and each descendant where ``keep(node)`` (not a mesh or
+    camera). ``ancestors(n)``: n's ancestors, nearest first; ``children``: node -> child nodes.
+    Sorted by node number."""
+    trees: dict[int, list] = {}
+    for n in moved:
+        chain = list(reversed(ancestors(n))) + [n]           # root first
+        trees.setdefault(chain[0], []).append(chain)
+    chains = max(trees.values(), key=lambda cs: (len(cs), -cs[0][0]))
+    k = 0
+    while all(len(c) > k and c[k] == chains[0][k] for c in chains):
+        k += 1
+    root = chains[0][k - 1]
+    out, stack = [], [root]
+    while stack:
+        n = stack.pop()
+        if n == root or keep(n):
+            out.append(n)
+            stack.extend(children.get(n, []))
+    return sorted(out)
+
+
 def descendants(parents, j: int) -> set[int]:
     """Every joint below ``j`` in a parents array (``j`` itself left out)."""
     children = [[] for _ in parents]

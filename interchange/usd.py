@@ -75,7 +75,7 @@ import numpy as np
 from . import quat
 from .clip import Clip, clips_to_write
 from .errors import AmbiguousInputError, InputError
-from .framedigest import edited_frames, frame_digests
+from .framedigest import edited_frames, frame_digests, keep_edited
 from .kinematics import bind_pose_rotations
 from . import limits
 from .fileio import atomic_path, check_not_input, check_usd_layers
@@ -639,13 +639,10 @@ def read_usd(path, skeleton_path=None, animation=None) -> Clip:
         keys[:] = True  # only default values: a single still pose, authored
     digests = anim_prim.GetCustomDataByKey(DIGESTS_CUSTOM_DATA)
     if stored is not None and digests is not None and trans is not None and rots is not None:
-        edited = edited_frames(digests, trans.astype(np.float32), rots.astype(np.float32))
-        if edited is not None and (edited & ~keys).any():
-            e = np.flatnonzero(edited & ~keys)
-            keys[e] = True
-            shown = ", ".join(f"{start + f * step:g}" for f in e[:10]) + (" ..." if len(e) > 10 else "")
-            warn.append(f"{len(e)} frame(s) between the keys usdinbetween stored were edited since it wrote them "
-                        f"(time codes {shown}): kept as keys")
+        note = keep_edited(keys, edited_frames(digests, trans.astype(np.float32), rots.astype(np.float32)),
+                           "time codes", lambda f: f"{start + f * step:g}")
+        if note:
+            warn.append(note)
 
     for w in warn:
         warnings.warn(f"{path}: {w}", stacklevel=2)

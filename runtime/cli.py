@@ -373,18 +373,14 @@ def _file_space(clip) -> str:
     """The file's own units and up axis (clips are read into centimetres, Y up: `info` said
     that for a metre, Z-up USD; found by QA)."""
     m = clip.meta
-    if m.get("format") == "usd" and m.get("metersPerUnit"):
-        mpu = float(m["metersPerUnit"])
+    mpu = {"usd": m.get("metersPerUnit"), "fbx": (m.get("unit_cm") or 0) / 100.0}.get(m.get("format"))
+    if mpu:      # USD metersPerUnit, FBX UnitScaleFactor (cm per unit)
+        mpu = float(mpu)
         unit = {1.0: "metres", 0.01: "centimetres", 0.001: "millimetres", 0.0254: "inches"}.get(
             round(mpu, 6), f"{mpu:g} m per unit")
-        return f"{unit}, {m.get('upAxis') or 'Y'} up"
+        return f"{unit}, {m.get('upAxis') or m.get('up_axis') or 'Y'} up"
     if m.get("format") == "gltf":
         return "metres, Y up"
-    if m.get("format") == "fbx" and m.get("unit_cm"):
-        cm = float(m["unit_cm"])
-        unit = {100.0: "metres", 1.0: "centimetres", 0.1: "millimetres", 2.54: "inches"}.get(
-            round(cm, 6), f"{cm:g} cm per unit")
-        return f"{unit}, {m.get('up_axis') or 'Y'} up"
     return f"{clip.skeleton.units.replace('meters', 'metres')}, {clip.skeleton.up_axis} up"
 
 
